@@ -292,3 +292,87 @@ def test_framed_fast_path_matches_general_path_with_advanced_twist(up_type):
     fast, general = solve(False), solve(True)
     assert fast.shape == general.shape == (F, n - 1, 3)
     np.testing.assert_allclose(fast, general, atol=1e-7)     # degrees
+
+
+def _framed_joint_points(data, n_joints, bone, offset=0.0):
+    """Joint positions (F, J, 3) from the graph (the framed solve: animated curve, constant rest)."""
+    g = Graph()
+    joints = build_spline_chain(g, n_joints, bone)
+    g.set_attr("ik.inCurve", data)
+    g.set_attr("ik.offset", offset)
+    return world(g, joints, chunk=100_000)[..., :3, 3]
+
+
+@pytest.mark.parametrize("degree", [1, 2, 3])
+def test_framed_solve_crosses_several_spans_per_bone(degree):
+    # 14 CVs over 12 units: spans about one unit long, bones of 2.5 cross two or three of them;
+    # the chain (10 units) ends well inside the curve
+    rng = np.random.default_rng(20 + degree)
+    F, n_joints, bone = 60, 5, 2.5
+    base = np.stack([np.linspace(0, 12, 14), np.zeros(14), np.zeros(14)], -1)
+    cvs = base + rng.normal(size=(F, 14, 3)) * 0.3
+    cvs[:, 0] = 0.0
+    data = NurbsCurveData.uniform(cvs, degree=degree)
+    P = _framed_joint_points(data, n_joints, bone)
+    np.testing.assert_allclose(np.linalg.norm(np.diff(P, axis=1), axis=-1), bone, atol=1e-6)
+    for k in range(n_joints):
+        if degree == 1:     # the curve is its control polygon: exact distance to its segments
+            a, b = cvs[:, None, :-1], cvs[:, None, 1:]                       # (F, 1, n−1, 3)
+            q = P[:, k, None, None, :]
+            s = np.clip(np.sum((q - a) * (b - a), -1) / np.sum((b - a) ** 2, -1), 0.0, 1.0)
+            dist = np.linalg.norm(a + s[..., None] * (b - a) - q, axis=-1).min(axis=-1)[:, 0]
+        else:
+            dist = data.closest_point(P[:, k])[2]
+        assert np.all(dist < 1e-6)
+
+
+def test_framed_solve_runs_straight_on_past_the_end_of_an_animated_curve():
+    # offset 0.8 of the parameter range on a 6-unit wavy curve: the last joints lie on the
+    # straight continuation along the end tangent, at bone length from each other
+    rng = np.random.default_rng(31)
+    F, n_joints, bone = 30, 6, 1.0
+    base = np.stack([np.linspace(0, 6, 6), np.zeros(6), np.zeros(6)], -1)
+    cvs = base + rng.normal(size=(F, 6, 3)) * 0.3
+    data = NurbsCurveData.uniform(cvs, degree=3)
+    P = _framed_joint_points(data, n_joints, bone, offset=0.8)
+    np.testing.assert_allclose(np.linalg.norm(np.diff(P, axis=1), axis=-1), bone, atol=1e-6)
+    lo, hi = data.domain
+    end, tangent = data.derivatives(np.full(F, hi), 1)
+    tangent = tangent / np.linalg.norm(tangent, axis=-1, keepdims=True)
+    last = P[:, -1] - end                                           # the last joint is past the end ...
+    along = np.einsum("fi,fi->f", last, tangent)
+    assert np.all(along > 0.0)
+    np.testing.assert_allclose(last, along[:, None] * tangent, atol=1e-9)   # ... on the tangent line
+
+
+def test_framed_solve_matches_the_general_chord_search():
+    # the framed solve (span polynomials, Newton on the squared chord) against the general
+    # one (spline_joint_positions: sample-grid bracket, then safeguarded Newton on |C(u) − P|)
+    from autorig.graph.nodes.ik_spline import spline_joint_positions
+
+    rng = np.random.default_rng(41)
+    F, n_joints, bone = 300, 10, 1.0
+    base = np.stack([np.linspace(0, 12, 6), np.zeros(6), np.zeros(6)], -1)
+    cvs = base + rng.normal(size=(F, 6, 3)) * 0.5
+    cvs[:, 0] = 0.0
+    data = NurbsCurveData.uniform(cvs, degree=3)
+    P = _framed_joint_points(data, n_joints, bone)
+    ref, _ = spline_joint_positions(data, np.full(n_joints - 1, bone))
+    np.testing.assert_allclose(P, ref, atol=1e-7)
+
+
+def test_advanced_twist_end_up_along_the_bones_keeps_the_start_up():
+    # vectorStartEnd with the end up along the (straight) chain: it has no part ⟂ the bones,
+    # so there is nothing to turn toward and every joint keeps the start up (+Y)
+    g = Graph()
+    n, F = 5, 4
+    joints = build_spline_chain(g, n, 2.0)
+    cvs = np.stack([np.linspace(0, 10, 6), np.zeros(6), np.zeros(6)], -1)
+    g.set_attr("ik.inCurve", NurbsCurveData.uniform(np.tile(cvs, (F, 1, 1)), degree=3))   # animated: the framed path
+    g.set_attr("ik.dTwistControlEnable", True)
+    g.set_attr("ik.dWorldUpType", "vectorStartEnd")
+    g.set_attr("ik.dWorldUpVector", (0.0, 1.0, 0.0))
+    g.set_attr("ik.dWorldUpVectorEnd", (1.0, 0.0, 0.0))
+    W = world(g, joints)
+    assert np.all(np.isfinite(W))
+    np.testing.assert_allclose(W[:, :-1, :3, 1], np.broadcast_to([0.0, 1.0, 0.0], (F, n - 1, 3)), atol=1e-9)

@@ -14,14 +14,16 @@ The solve:
    the first parameter after ``u_k`` with chord ``|C(u_{k+1}) − C(u_k)| = L_k`` (rest length,
    times ``1 + stretch·(arcLength/restArcLength − 1)``). Past the curve's end the curve is
    extended straight along its end tangent, so the chain keeps its lengths and runs
-   straight on. For an animated non-rational curve (the common case) every bone starts at
-   the step ``Δ`` with ``|C'Δ + C''Δ²/2| = L`` (first order in the curvature term) and
-   takes two Newton steps on all frames at once, with the span coefficients kept while the
-   frames stay in their spans; the few frames not yet converged finish alone, and any that
-   do not (or land before the previous joint) get the general solve: the first crossing
-   bracketed by walking a sample grid of the curve, then safeguarded Newton (bisection when
-   a step leaves the bracket). The curve is evaluated from per-span power-basis
-   coefficients built once per chunk from ``autorig.math.nurbs.basis_functions``.
+   straight on. For an animated non-rational curve (the common case) the curve is a
+   polynomial on each span, so the squared chord from a joint is a polynomial in the step
+   whose coefficients are a few dot products of the span's Taylor coefficients there: each
+   bone is Newton on those ``(F,)`` numbers for all frames at once, from the series root of
+   the first terms; frames whose bone ends past the span go on from the next span's start
+   (or the straight extension), and any frame that does not converge or lands before the
+   previous joint gets the general solve: the first crossing bracketed by walking a sample
+   grid of the curve, then safeguarded Newton (bisection when a step leaves the bracket).
+   The curve is evaluated from per-span power-basis coefficients built once per chunk from
+   ``autorig.math.nurbs.basis_functions``.
    Bone lengths come out within ~1e-9 of the (scaled) rest lengths.
 3. Orientation: each joint's bone axis (the direction of its child's rest translate) is
    turned onto its bone with the least rotation from the chain's reference pose carried
@@ -78,16 +80,9 @@ class PowerBasisCurve:
 
     def __init__(self, cvs, knots, degree: int):
         p = int(degree)
-        breaks = nurbs.span_breaks(knots, p)
+        breaks, h, m, cv_ranges = _span_conversion(_f(knots).tobytes(), p)
         self.breaks = breaks
         self.lo, self.hi = float(breaks[0]), float(breaks[-1])
-        h = np.diff(breaks)
-        # p+1 samples strictly inside each span: each basis function is one polynomial there
-        ts = (np.arange(p + 1) + 0.5) / (p + 1)
-        vander_inv = np.linalg.inv(np.vander(ts, p + 1, increasing=True))     # values → coefficients
-        us = breaks[:-1, None] + ts[None, :] * h[:, None]                    # (S, p+1)
-        basis = nurbs.basis_functions(us, knots, p)                           # (S, p+1, n_cv)
-        m = np.einsum("jk,skn->sjn", vander_inv, basis)                       # (S, p+1, n_cv)
         self.h = h
         self.degree = p
         cvs = _f(cvs)
@@ -101,14 +96,11 @@ class PowerBasisCurve:
         x = np.ascontiguousarray(np.moveaxis(cvs.reshape((rows,) + cvs.shape[-2:]), 0, -1))  # (n_cv, 3, F)
         x = x.reshape(cvs.shape[-2], 3 * rows)
         self.cplanes = [np.empty((3, n_spans * rows)) for _ in range(p + 1)]     # row s·F + f, component-major
-        for si in range(n_spans):
-            nz = np.nonzero(np.any(m[si] != 0.0, axis=0))[0]
-            block = m[si][:, nz] @ x[nz] if len(nz) else np.zeros((p + 1, 3 * rows))
+        for si, (lo, hi) in enumerate(cv_ranges):
+            block = m[si][:, lo:hi] @ x[lo:hi]
             for j in range(p + 1):
                 self.cplanes[j][:, si * rows:(si + 1) * rows] = block[j].reshape(3, rows)
         self._planes = None
-        self.end_point, self.end_deriv = self._ends(n_spans - 1, 1.0)
-        self.start_point, self.start_deriv = self._ends(0, 0.0)
 
     @property
     def planes(self):
@@ -116,6 +108,20 @@ class PowerBasisCurve:
         if self._planes is None:
             self._planes = [np.ascontiguousarray(pl.T) for pl in self.cplanes]
         return self._planes
+
+    # the ends, for the straight extensions: ``(F, 3)`` (``(3,)`` for a constant curve), on first use
+    @functools.cached_property
+    def _end(self):
+        return self._ends(len(self.h) - 1, 1.0)
+
+    @functools.cached_property
+    def _start(self):
+        return self._ends(0, 0.0)
+
+    end_point = property(lambda self: self._end[0])
+    end_deriv = property(lambda self: self._end[1])
+    start_point = property(lambda self: self._start[0])
+    start_deriv = property(lambda self: self._start[1])
 
     def _ends(self, span: int, t: float):
         """Point and derivative ``(F, 3)`` (``(3,)`` for a constant curve) at ``t`` = 0 or 1 of ``span``."""
@@ -128,6 +134,15 @@ class PowerBasisCurve:
             dp = sum(j * c[j] for j in range(1, self.degree + 1)) if self.degree >= 1 else 0.0 * c[0]
         pt, dp = np.ascontiguousarray(pt.T), np.ascontiguousarray(dp.T) / self.h[span]
         return (pt, dp) if self.frames else (pt[0], dp[0])
+
+    def select_frames(self, idx) -> "PowerBasisCurve":
+        """This animated curve on frames ``idx (n,)`` only."""
+        out = object.__new__(PowerBasisCurve)
+        out.__dict__.update((k, v) for k, v in self.__dict__.items() if k not in ("_end", "_start"))
+        rows = (np.arange(len(self.h))[:, None] * self.frames + idx[None, :]).ravel()
+        out.cplanes = [np.take(pl, rows, axis=1) for pl in self.cplanes]
+        out.frames, out.lead, out._planes = len(idx), (len(idx),), None
+        return out
 
     def _poly(self, u, idx):
         """Point and derivative at ``u`` inside the domain; ``idx`` selects frames of an animated curve."""
@@ -183,32 +198,24 @@ class PowerBasisCurve:
         ``pieces`` equal pieces of every span, on the derivative polynomials. The defaults are
         the quadrature of ``autorig.math.nurbs`` (what curveInfo.arcLength reports), so a
         stretch ratio matches a curveInfo network, at a fraction of the cost."""
-        x, wts = np.polynomial.legendre.leggauss(points)
-        t = ((np.arange(pieces)[:, None] + 0.5 * (x[None, :] + 1.0)) / pieces).ravel()
-        wts = np.tile(wts, pieces) / (2.0 * pieces)
+        wts, vander = _gauss_table(pieces, points, self.degree)
         rows = self.frames or 1
-        planes = [pl.reshape(3, len(self.h), rows) for pl in self.cplanes]   # component-major
         p = self.degree
-        total = np.zeros(rows)
-        vander = t[None, :] ** np.arange(2 * p - 1)[:, None]                  # (2p−1, Q): t^m
-        coeffs, s2 = np.empty((rows, 2 * p - 1)), np.empty((rows, len(t)))    # reused across spans
-        for si in range(len(self.h)):
-            # dC/dt = Σ_j d_j t^j with d_j = (j+1)·c_{j+1}; |dC/dt|² is the polynomial Σ_m e_m t^m,
-            # e_m = Σ_{i+j=m} d_i·d_j: its coefficients once per span
-            d = [(j + 1) * planes[j + 1][:, si, :] for j in range(p)]          # (3, F) each
-            e = [np.zeros(rows) for _ in range(2 * p - 1)]
-            for i in range(p):
-                for j in range(i, p):
-                    dij = d[i][0] * d[j][0] + d[i][1] * d[j][1] + d[i][2] * d[j][2]
-                    e[i + j] += dij if i == j else 2.0 * dij
-            # dC/du = (dC/dt)/h and du = h·dt: the span's length is ∫|dC/dt| dt over [0, 1];
-            # |dC/dt|² at every quadrature point is one (F, 2p−1) @ (2p−1, Q) product
-            for m, em in enumerate(e):
-                coeffs[:, m] = em
-            np.matmul(coeffs, vander, out=s2)
-            np.maximum(s2, 0.0, out=s2)
-            np.sqrt(s2, out=s2)
-            total += s2 @ wts
+        c = self.cplanes                                                     # (3, S·F) each
+        # dC/dt = Σ_j (j+1)·c_{j+1} t^j, so |dC/dt|² = Σ_m e_m t^m with
+        # e_m = Σ_{i+j=m} (i+1)(j+1)·c_{i+1}·c_{j+1}: its coefficients for every span and frame
+        coeffs = np.zeros((2 * p - 1, c[0].shape[1]))
+        for i in range(p):
+            for j in range(i, p):
+                dij = np.einsum("ij,ij->j", c[i + 1], c[j + 1])
+                dij *= (i + 1) * (j + 1) * (1.0 if i == j else 2.0)
+                coeffs[i + j] += dij
+        # dC/du = (dC/dt)/h and du = h·dt: a span's length is ∫|dC/dt| dt over [0, 1];
+        # |dC/dt|² at every quadrature point is one (S·F, 2p−1) @ (2p−1, Q) product
+        s2 = coeffs.T @ vander
+        np.maximum(s2, 0.0, out=s2)
+        np.sqrt(s2, out=s2)
+        total = (s2 @ wts).reshape(len(self.h), rows).sum(axis=0)
         return total if self.frames else total[0]
 
     def grid(self, per_span: int):
@@ -232,6 +239,40 @@ class PowerBasisCurve:
             last += planes[j][-1]                                             # t = 1 on the last span
         pts[-1] = last
         return u, pts if self.frames else pts[:, 0, :]
+
+
+@functools.lru_cache(maxsize=16)
+def _gauss_table(pieces: int, points: int, p: int):
+    """Gauss–Legendre on ``pieces`` equal pieces of [0, 1]: weights ``(Q,)`` and the powers
+    ``t^m`` (m < 2p−1) at the nodes ``(2p−1, Q)``."""
+    x, w = np.polynomial.legendre.leggauss(points)
+    t = ((np.arange(pieces)[:, None] + 0.5 * (x[None, :] + 1.0)) / pieces).ravel()
+    wts = np.tile(w, pieces) / (2.0 * pieces)
+    vander = t[None, :] ** np.arange(2 * p - 1)[:, None]
+    return wts, vander
+
+
+@functools.lru_cache(maxsize=64)
+def _span_conversion(knot_bytes: bytes, p: int):
+    """For Maya-form knots (as bytes) and degree ``p``: span breaks ``(S+1,)``, widths ``(S,)``,
+    the basis-to-power conversion ``m (S, p+1, n_cv)`` (``c_{s,j} = Σ_i m[s, j, i]·cv_i``) and
+    each span's range of CVs with nonzero weight (knots never animate: once per rig)."""
+    knots = np.frombuffer(knot_bytes, dtype=np.float64)
+    breaks = nurbs.span_breaks(knots, p)
+    h = np.diff(breaks)
+    # p+1 samples strictly inside each span: each basis function is one polynomial there
+    ts = (np.arange(p + 1) + 0.5) / (p + 1)
+    vander_inv = np.linalg.inv(np.vander(ts, p + 1, increasing=True))     # values → coefficients
+    us = breaks[:-1, None] + ts[None, :] * h[:, None]                    # (S, p+1)
+    basis = nurbs.basis_functions(us, knots, p)                           # (S, p+1, n_cv)
+    m = np.einsum("jk,skn->sjn", vander_inv, basis)                       # (S, p+1, n_cv)
+    ranges = []
+    for si in range(len(h)):
+        nz = np.nonzero(np.any(m[si] != 0.0, axis=0))[0]
+        ranges.append((int(nz[0]), int(nz[-1]) + 1) if len(nz) else (0, 0))
+    for a in (breaks, h, m):
+        a.setflags(write=False)
+    return breaks, h, m, tuple(ranges)
 
 
 class _ExactCurve:
@@ -496,229 +537,297 @@ def interpolate_up_by_angle(start_up, end_up, axis, fraction):
     return np.cos(ang)[..., None] * s + np.sin(ang)[..., None] * cross(axis, s)
 
 
-def _horner(c, t, low: int):
-    """``Σ_{j ≥ low} c[j]·t^(j − low)`` (``c[j] (3, F)``, ``t (F,)``) by Horner's rule on one
-    fresh buffer (in-place steps: no temporary per step)."""
-    p = len(c) - 1
-    if p == low:
-        return c[p].copy()
-    acc = c[p] * t
-    for j in range(p - 1, low, -1):
-        acc += c[j]
-        acc *= t
-    acc += c[low]
-    return acc
+def _scatter(dst, rows, src):
+    """``dst[:, rows] = src`` for ``(3, ·)`` arrays, row by row (2-D fancy assignment is
+    several times slower)."""
+    for i in range(len(dst)):
+        dst[i][rows] = src[i]
 
 
-class _SpanCursor:
-    """Point and derivatives of an animated :class:`PowerBasisCurve` at one parameter per frame,
-    as ``(3, F)`` arrays (component-major: one numpy call per Horner step for all three
-    axes), keeping the gathered span coefficients (and their derivative coefficients) while
-    every frame stays in its span: a Newton iteration rarely leaves its span, so most
-    evaluations are only the Horner steps."""
+class _SpanWalk:
+    """Where each frame's joint sits on an animated :class:`PowerBasisCurve`: span ``s (F,)``
+    and local parameter ``t (F,)`` (``u = base_s + t·width_s``), with that span's power
+    coefficients ``coef[j] (3, F)`` (updated by :meth:`settle` for the frames that change span).
+    Spans −1 and ``S`` are the straight extensions before the start and past the end, as
+    linear spans as wide as the first / last span (``t ≤ 1`` / ``t ≥ 0``)."""
 
-    def __init__(self, curve: PowerBasisCurve):
+    def __init__(self, curve: PowerBasisCurve, u):
         self.curve = curve
+        self.S = len(curve.h)
+        h = curve.h
+        self.base = np.concatenate([[curve.lo - h[0]], curve.breaks[:-1], [curve.hi]])   # at s + 1
+        self.width = np.concatenate([h[:1], h, h[-1:]])
         self.frames = np.arange(curve.frames)
-        self.inv_h = 1.0 / curve.h
-        self.lo_b = self.hi_b = None
-        self.ends = None
+        self.s, self.t = self._span(u)
+        self.coef = self.coefficients(self.s, self.frames)
 
-    def _gather(self, uc):
+    def _span(self, u):
+        """Span and local parameter of parameters ``u (n,)``."""
         c = self.curve
-        s = np.searchsorted(c.breaks, uc, side="right") - 1
-        np.minimum(s, len(c.h) - 1, out=s)
-        np.maximum(s, 0, out=s)
-        p = c.degree
-        last = len(c.h) - 1
-        if self.lo_b is not None:
-            moved = np.nonzero(s != self.spans)[0]
-            if len(moved) < len(s) // 2:                      # a few frames changed span: update those
-                sm = s[moved]
-                rows = sm * c.frames + moved
-                for j in range(p + 1):
-                    cj = np.take(c.cplanes[j], rows, axis=1)
-                    self.coef[j][:, moved] = cj
-                    if j:
-                        self.dcoef[j][:, moved] = j * cj
-                    if j > 1:
-                        self.ddcoef[j][:, moved] = j * (j - 1) * cj
-                self.spans[moved] = sm
-                self.scale[moved] = self.inv_h[sm]
-                self.start[moved] = c.breaks[sm]
-                self.lo_b[moved] = np.where(sm == 0, -np.inf, c.breaks[sm])
-                self.hi_b[moved] = np.where(sm == last, np.inf, c.breaks[sm + 1])
-                return
-        rows = s * c.frames + self.frames
-        self.coef = [np.take(pl, rows, axis=1) for pl in c.cplanes]                 # (3, F) each
-        self.dcoef = [None] + [j * self.coef[j] for j in range(1, p + 1)]
-        self.ddcoef = [None, None] + [j * (j - 1) * self.coef[j] for j in range(2, p + 1)]
-        self.spans = s
-        self.scale = self.inv_h[s]
-        self.start = c.breaks[s]
-        # the first and last spans own the clamped ends (the straight extensions)
-        self.lo_b = np.where(s == 0, -np.inf, c.breaks[s])
-        self.hi_b = np.where(s == last, np.inf, c.breaks[s + 1])
+        s = np.searchsorted(c.breaks, u, side="right") - 1
+        np.clip(s, 0, self.S - 1, out=s)
+        s[u < c.lo] = -1
+        s[u > c.hi] = self.S
+        return s, (u - self.base[s + 1]) / self.width[s + 1]
 
-    def evaluate(self, u, second=False):
-        """``(C, C')`` as ``(3, F)`` at ``u (F,)``, straight on past either end; with
-        ``second`` also ``C''`` (zero on the straight extensions)."""
+    def place(self, idx, u):
+        """Put frames ``idx (n,)`` at parameters ``u (n,)``."""
+        s, t = self._span(u)
+        self.settle(idx, s, t, self.coefficients(s, idx))
+
+    def settle(self, idx, s, t, coef):
+        """Frames ``idx (n,)`` now on spans ``s (n,)`` at ``t (n,)``, with those spans'
+        coefficients ``coef`` (as :meth:`coefficients` gives them)."""
+        self.s[idx], self.t[idx] = s, t
+        for dst, src in zip(self.coef, coef):
+            _scatter(dst, idx, src)
+
+    def parameter(self, s, t):
+        return self.base[s + 1] + t * self.width[s + 1]
+
+    def coefficients(self, spans, frames):
+        """Power coefficients ``[c_0 … c_p]``, ``(3, n)`` each, of spans ``spans (n,)`` on
+        frames ``frames (n,)``."""
         c = self.curve
-        outside = False
-        if self.lo_b is not None:
-            t = (u - self.start) * self.scale
-            stay = float(np.min(t)) >= 0.0 and float(np.max(t)) <= 1.0   # every frame inside its span
-        else:
-            stay = False
-        if not stay:
-            outside = float(np.min(u)) < c.lo or float(np.max(u)) > c.hi
-            uc = np.minimum(np.maximum(u, c.lo), c.hi) if outside else u
-            if self.lo_b is None or not ((uc >= self.lo_b).all() and (uc < self.hi_b).all()):
-                self._gather(uc)
-            t = (uc - self.start) * self.scale
-        p = c.degree
-        co, dco, ddco = self.coef, self.dcoef, self.ddcoef
-        pt = _horner(co, t, 0)
-        if p >= 1:
-            dp = _horner(dco, t, 1)
-            dp *= self.scale
-        else:
-            dp = np.zeros_like(pt)
-        ddp = None
-        if second:
-            if p >= 2:
-                ddp = _horner(ddco, t, 2)
-                ddp *= self.scale * self.scale
+        rows = np.clip(spans, 0, self.S - 1)
+        rows *= c.frames
+        rows += frames
+        out = [np.take(pl, rows, axis=1) for pl in c.cplanes]
+        for ext, point, deriv, width, back in ((spans >= self.S, "end_point", "end_deriv", c.h[-1], 0.0),
+                                               (spans < 0, "start_point", "start_deriv", c.h[0], 1.0)):
+            if ext.any():                          # the line point + deriv·(u − end), t over the span's width
+                k = np.nonzero(ext)[0]
+                d = getattr(c, deriv)[frames[k]].T * width
+                _scatter(out[0], k, getattr(c, point)[frames[k]].T - back * d)
+                _scatter(out[1], k, d)
+                for o in out[2:]:
+                    _scatter(o, k, np.zeros((3, len(k))))
+        return out
+
+
+def _taylor(coef, t):
+    """Taylor coefficients ``[C, C', C''/2!, …, C⁽ᵖ⁾/p!]`` at ``t (n,)`` in ``t`` units, ``(3, n)``
+    each, of the polynomial ``Σ coef[j] tʲ`` (repeated synthetic division)."""
+    p = len(coef) - 1
+    b = list(coef)
+    tmp = np.empty_like(coef[0])
+    for k in range(p):
+        for j in range(p - 1, k - 1, -1):
+            if k == 0:                             # fresh arrays: later rounds work in place
+                b[j] = np.multiply(b[j + 1], t)
+                b[j] += coef[j]
             else:
-                ddp = np.zeros_like(pt)
-        if outside:                                # pt, dp, ddp are fresh buffers: patch the rows past the ends
-            if self.ends is None:                  # component-major (3, F) copies, once
-                self.ends = [np.ascontiguousarray(x.T) for x in (c.end_point, c.end_deriv,
-                                                                  c.start_point, c.start_deriv)]
-            ep, ed, sp, sd = self.ends
-            for mask, base, e_p, e_d in ((u > c.hi, c.hi, ep, ed), (u < c.lo, c.lo, sp, sd)):
-                rows = np.nonzero(mask)[0]
-                if len(rows):
-                    pt[:, rows] = e_p[:, rows] + (u[rows] - base) * e_d[:, rows]
-                    dp[:, rows] = e_d[:, rows]
-                    if second:
-                        ddp[:, rows] = 0.0
-        return (pt, dp, ddp) if second else (pt, dp)
+                np.multiply(b[j + 1], t, out=tmp)
+                b[j] += tmp
+    return b
 
 
-def _newton_chords(curve, cursor, u, uu, P, L, tol, iterations, full_steps: int = 2):
-    """Newton on ``f(u) = |C(u) − P| − L`` from ``uu (F,)`` for every frame (``P (3, F)``):
-    ``full_steps`` steps on all frames at once (span coefficients kept by ``cursor``), then
-    only the frames left (``curve.evaluate_c`` on their rows). A frame is done at
-    ``|f| <= tol·max(L, 1)``, or one Newton step after ``|f| <= 1e-5·L`` with its point
-    ``C + C'·Δu`` (the error is O(Δu²)). Returns ``(u (F,), points (3, F), C' and C'' at the
-    last all-frame evaluation (for the next bone's start), frames that did not converge)``."""
-    tol_f = tol * np.maximum(L, 1.0)
-    tol_min = float(np.min(tol_f))
-    for it in range(full_steps + 1):
-        last = it == full_steps
-        if last:
-            pt, dp, ddp = cursor.evaluate(uu, second=True)
+def _square_coefficients(w):
+    """Coefficients ``E_n (n,)`` of ``|Σᵢ w_i xⁱ|²`` for vectors ``w_i (3, n)`` (None: zero)."""
+    p = len(w) - 1
+    E = [None] * (2 * p + 1)
+    for i in range(p + 1):
+        if w[i] is None:
+            continue
+        for j in range(i, p + 1):
+            if w[j] is None:
+                continue
+            d = np.einsum("ij,ij->j", w[i], w[j])
+            if i != j:
+                d *= 2.0
+            if E[i + j] is None:
+                E[i + j] = d
+            else:
+                E[i + j] += d
+    return E
+
+
+def _value_slope(E, x):
+    """``Σ E_n xⁿ`` and its derivative at ``x`` (Horner; None coefficients are zero)."""
+    n = len(E) - 1
+    while E[n] is None:
+        n -= 1
+    v = E[n]
+    d = None
+    for m in range(n - 1, -1, -1):
+        if d is None:
+            d = v.copy()                                # E[n]: Horner works in place from here
         else:
-            (pt, dp), ddp = cursor.evaluate(uu), None
-        r = pt - P
-        dist = np.sqrt(np.einsum("ij,ij->j", r, r))
-        f = dist - L
-        fp = np.einsum("ij,ij->j", r, dp) / np.maximum(dist, _EPS)
-        worst = float(np.max(np.abs(f)))
-        if worst <= tol_min:
-            return uu, pt, dp, ddp, np.zeros(0, dtype=np.intp)
-        rising = float(np.min(fp)) > _EPS
-        step = -f / (fp if rising else np.where(fp > _EPS, fp, 1.0))
-        if rising and worst <= 1e4 * tol_min:
-            return uu + step, pt + step * dp, dp, ddp, np.zeros(0, dtype=np.intp)
-        if not last:
-            uu = uu + step
-    # a few frames left: finish them alone
-    af = np.abs(f)
-    done = af <= tol_f
-    close = (fp > _EPS) & (af <= 1e4 * tol_f)
-    step_fin = np.where(close & ~done, step, 0.0)
-    out_u = uu + step_fin
-    out_p = pt + step_fin * dp
-    dp_all, ddp_all = dp, ddp
-    idx = np.nonzero(~(done | close))[0]
-    uu = (uu + step)[idx]
-    L, tol_f = L[idx], tol_f[idx]
-    for _ in range(iterations):
-        if not len(idx):
-            break
-        pt, dp = curve.evaluate_c(uu, idx)
-        r = pt - P[:, idx]
-        dist = np.sqrt(np.einsum("ij,ij->j", r, r))
-        f = dist - L
-        af = np.abs(f)
-        fp = np.einsum("ij,ij->j", r, dp) / np.maximum(dist, _EPS)
-        step = -f / np.where(fp > _EPS, fp, 1.0)
-        done = af <= tol_f
-        close = (fp > _EPS) & (af <= 1e4 * tol_f)
-        fin = done | close
-        sf = np.where(close & ~done, step, 0.0)
-        rows = idx[fin]
-        out_u[rows] = (uu + sf)[fin]
-        out_p[:, rows] = (pt + sf * dp)[:, fin]
-        keep = ~fin
-        idx, uu, L, tol_f = idx[keep], (uu + step)[keep], L[keep], tol_f[keep]
-    return out_u, out_p, dp_all, ddp_all, idx
+            d *= x
+            d += v
+        v = v * x
+        if E[m] is not None:
+            v += E[m]
+    return v, (np.zeros_like(x) if d is None else d)
 
 
-def _chord_chain(curve: PowerBasisCurve, u0, lengths, tol: float = 1e-9, iterations: int = 12):
-    """Joint parameters and points along an animated power-basis ``curve`` for bone chord
-    ``lengths`` (list of ``()`` or ``(F,)``), from ``u0 (F,)``; all frames at once.
+def _value(E, x):
+    """``Σ E_n xⁿ`` (Horner; None coefficients are zero)."""
+    n = len(E) - 1
+    while E[n] is None:
+        n -= 1
+    v = E[n]
+    for m in range(n - 1, -1, -1):
+        v = v * x
+        if E[m] is not None:
+            v += E[m]
+    return v
 
-    Per bone: start at ``u_k + Δ``, ``|C'Δ + C''Δ²/2| = L`` to first order in the curvature
-    term (``C'``, ``C''`` at the previous joint), then Newton on ``f(u) = |C(u) − P_k| − L``
-    (:func:`_newton_chords`), until ``|f| <= tol·max(L, 1)`` (a step from ``|f| <= 1e-5·L`` is
-    accepted with its point ``C + C'·Δu``, as :func:`chord_parameters`). Frames that do not
-    converge or land before ``u_k`` (a curve folding back within a bone) are re-solved by
+
+def _newton_chord(E, L, tol_f, x, iterations: int, full_steps: int = 2):
+    """Newton on ``|chord(x)| = L`` with ``|chord(x)|² = Σ E_n xⁿ`` (``E_n (n,)``, None for
+    zero; ``L``, ``tol_f`` scalars or ``(n,)``), from ``x (n,)``: ``full_steps`` steps on every
+    frame, then only on the frames left. A frame is done one step after ``|chord − L| <=
+    tol_f`` (from there the step lands within ~tol_f²). Returns ``(x, done (n,) bool)``."""
+    n = len(x)
+    out = done = None
+    idx = None                                       # frames still iterating (None: all)
+    for it in range(iterations):
+        v, d = _value_slope(E, x)
+        sq = np.sqrt(v)
+        f = sq - L
+        near = np.abs(f) <= tol_f
+        f *= sq
+        f /= d
+        f += f
+        x = x - f                                    # f / f′ with f′ = Q′ / (2√Q)
+        if near.all():
+            if idx is None:
+                return x, near
+            out[idx] = x
+            done[idx] = True
+            return out, done
+        if it + 1 >= full_steps:                     # go on with the frames left only
+            k = np.nonzero(~near)[0]
+            if idx is None:
+                out, done = x, near.copy()
+                idx = k
+            else:
+                fin = np.nonzero(near)[0]
+                out[idx[fin]] = x[fin]
+                done[idx[fin]] = True
+                idx = idx[k]
+            x = x[k]
+            E = [None if e is None else e[k] for e in E]
+            L = L[k] if np.ndim(L) else L
+            tol_f = tol_f[k] if np.ndim(tol_f) else tol_f
+    if idx is None:
+        return x, np.zeros(n, dtype=bool)
+    out[idx] = x
+    return out, done
+
+
+def _chord_chain(curve: PowerBasisCurve, u0, lengths, tol: float = 1e-9, iterations: int = 10):
+    """Joint points along an animated power-basis ``curve`` for bone chord ``lengths`` (list
+    of ``()`` or ``(F,)``), from ``u0 (F,)``; all frames at once. Returns a list of ``(3, F)``.
+
+    Within a span the curve is a polynomial, so with the span's Taylor coefficients ``a_m``
+    at the previous joint the chord is ``|Σ a_m δᵐ|`` exactly and its square a polynomial
+    in ``δ`` whose coefficients are a few dot products: Newton then runs on ``(F,)`` numbers
+    (:func:`_newton_chord`), from ``δ₀(1 − β/2 + 5β²/8 − γ/2)``, the series root of the first
+    three terms. A root past the span's end (on the polynomial's continuation) means the
+    joint lies in a later span if the chord at the span's end is still short: those frames
+    go on from the next span's start, whose chord ``|C(τ) − P|`` is again a polynomial, the
+    continuation's root giving the start (and past the last span, the straight extension).
+    Frames that do not converge, land before the previous joint, or have the chord reach
+    the bone length before the span's end with the root after it, are re-solved by
     :func:`chord_parameters`, whose grid walk finds the first crossing.
-    Returns ``(us, points)``: lists of ``(F,)`` and of ``(3, F)`` arrays.
     """
-    cursor = _SpanCursor(curve)
     F = curve.frames
     u = np.broadcast_to(_f(u0), (F,)).astype(np.float64)
-    P, dP, ddP = cursor.evaluate(u, second=True)
-    us, points = [u], [P]
-    grid = None
-    for L in lengths:
-        L = np.maximum(_f(L), 0.0)
-        # start: the step Δ with |C'Δ + C''Δ²/2| = L to first order in the curvature term,
-        # Δ = Δ₀(1 − (C'·C'')Δ₀/(2|C'|²)), Δ₀ = L/|C'| (C', C'' from the previous solve)
-        a2 = np.maximum(np.einsum("ij,ij->j", dP, dP), 1e-24)
-        d0 = L / np.sqrt(a2)
-        if ddP is None:
-            uu = u + d0
+    walk = _SpanWalk(curve, u)
+    b = _taylor(walk.coef, walk.t)
+    points = [b[0]]
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+        for L in lengths:
+            L = np.maximum(_f(L), 0.0)
+            P = b[0]
+            if L.ndim == 0 and L == 0.0:                 # a zero-length bone: the joint stays
+                points.append(P)
+                continue
+            s_prev, t_prev = walk.s.copy(), walk.t.copy()
+            wrong = _advance(walk, b, L, tol, iterations)
+            if len(wrong):                              # the general solve, on those frames alone
+                fu, _ = chord_parameters(curve.select_frames(wrong), walk.parameter(s_prev[wrong], t_prev[wrong]),
+                                         np.take(P, wrong, axis=1).T, L[wrong] if L.ndim else L)
+                walk.place(wrong, fu)
+            b = _taylor(walk.coef, walk.t)
+            points.append(b[0])
+    return points
+
+
+def _advance(walk: _SpanWalk, b, L, tol, iterations):
+    """Move every frame of ``walk`` from its joint (Taylor coefficients ``b`` there) to the
+    next at chord ``L`` (see :func:`_chord_chain`). Returns the frames left for the general
+    solve (an index array)."""
+    E = _square_coefficients([None] + b[1:])
+    tol_f = 1e4 * tol * np.maximum(L, 1.0)
+    # start: δ²(R0 + R1δ + R2δ²) = L² by series, δ = δ₀x, x ≈ 1 − β/2 + 5β²/8 − γ/2
+    inv = 1.0 / E[2]
+    d0 = L * np.sqrt(inv)
+    if len(E) > 3:
+        beta = E[3] * d0 * inv
+        x = 1.0 - 0.5 * beta + 0.625 * beta * beta
+        if len(E) > 4:
+            x -= 0.5 * E[4] * (d0 * d0) * inv
+        d0 *= np.clip(x, 0.5, 1.5)
+    x, done = _newton_chord(E, L, tol_f, d0, iterations)
+    x_end = 1.0 - walk.t                            # to the span's end (none on the straight extension)
+    beyond = walk.s == walk.S
+    if beyond.any():
+        x_end[beyond] = np.inf
+    past = x > x_end
+    walk.t += x                                     # the frames not ok are placed below
+    ok = done & ~past & ((x > 0.0) | (L <= 0.0))
+    if ok.all():
+        return np.zeros(0, dtype=np.intp)
+    # the others: the joint lies past the span if the chord at its end is still short; a
+    # root found past the end with a long chord there missed the first crossing
+    idx = np.nonzero(~ok)[0]
+    Li = L[idx] if np.ndim(L) else L
+    short = _value([None if e is None else e[idx] for e in E], x_end[idx]) < Li * Li
+    failed = [idx[~short]]
+    k = np.nonzero(short)[0]
+    idx = idx[k]
+    if len(idx):
+        failed.append(_cross_spans(walk, np.take(b[0], idx, axis=1), idx, Li[k] if np.ndim(Li) else Li,
+                                   (x - x_end)[idx], tol, iterations))
+    return np.concatenate(failed)
+
+
+def _cross_spans(walk: _SpanWalk, P, idx, L, over, tol, iterations):
+    """Frames ``idx (n,)`` whose next joint lies past their span: go on span by span from
+    point ``P (3, n)``; ``over (n,)``: how far past the span's end (its ``t`` units) the
+    polynomial's continuation reached the length, the start in the next span. Returns the
+    frames that failed (left for the caller to place)."""
+    S = walk.S
+    s = walk.s[idx]
+    failed = []
+    while len(idx):
+        over = over * (walk.width[s + 1] / walk.width[s + 2])
+        s = s + 1
+        coef = walk.coefficients(s, idx)
+        E = _square_coefficients([coef[0] - P] + coef[1:])
+        tol_f = 1e4 * tol * np.maximum(L, 1.0)
+        x, done = _newton_chord(E, L, tol_f, np.clip(over, 0.0, 1.0), iterations)
+        past = (x > 1.0) & (s < S)
+        ok = done & ~past & (x >= 0.0)
+        if ok.all():
+            walk.settle(idx, s, x, coef)
         else:
-            uu = u + d0 * np.maximum(1.0 - np.einsum("ij,ij->j", dP, ddP) * d0 / (2.0 * a2), 0.5)
-        Lf = np.broadcast_to(L, (F,))
-        uu, pt, dP, ddP, left = _newton_chords(curve, cursor, u, uu, P, Lf, tol, iterations)
-        # the root must lie after u_k with the chord growing through it
-        zero = Lf <= 0.0
-        wrong = (uu <= u) & ~zero
-        if len(left):
-            wrong[left] = True
-            wrong &= ~zero
-        if zero.any():                                        # zero-length bones stay at u_k
-            uu = np.where(zero, u, uu)
-            pt = np.where(zero, P, pt)
-        fixed = wrong.any()
-        if fixed:
-            if grid is None:
-                grid = component_grid(curve)
-            fu, fp3 = chord_parameters(curve, u, P.T, Lf, grid)
-            uu = np.where(wrong, fu, uu)
-            pt = np.where(wrong, fp3.T, pt)
-        u, P = uu, pt
-        us.append(u)
-        points.append(P)
-        if fixed or zero.any():
-            _, dP, ddP = cursor.evaluate(u, second=True)
-    return us, points
+            k = np.nonzero(ok)[0]
+            walk.settle(idx[k], s[k], x[k], [np.take(c, k, axis=1) for c in coef])
+        failed.append(idx[~ok & ~past])
+        if not past.any():
+            break
+        k = np.nonzero(past)[0]
+        Lk = L[k] if np.ndim(L) else L
+        short = _value([None if e is None else e[k] for e in E], np.ones(len(k))) < Lk * Lk
+        failed.append(idx[k[~short]])
+        k = k[short]
+        idx, s, P, over = idx[k], s[k], np.take(P, k, axis=1), x[k] - 1.0
+        L = L[k] if np.ndim(L) else L
+    return np.concatenate(failed) if failed else np.zeros(0, dtype=np.intp)
 
 
 def _join3(c):
@@ -776,6 +885,9 @@ def _qmul(a, b):
     """Hamilton product ``a ⊗ b`` on components (``b`` applied first)."""
     ax, ay, az, aw = a
     bx, by, bz, bw = b
+    if not any(isinstance(c, float) for c in (ax, ay, az, aw, bx, by, bz, bw)):   # all animated: no zeros to skip
+        return (aw * bx + ax * bw + ay * bz - az * by, aw * by + ay * bw + az * bx - ax * bz,
+                aw * bz + az * bw + ax * by - ay * bx, aw * bw - ax * bx - ay * by - az * bz)
     return (_ps(((aw, bx), (ax, bw), (ay, bz)), ((az, by),)),
             _ps(((aw, by), (ay, bw), (az, bx)), ((ax, bz),)),
             _ps(((aw, bz), (az, bw), (ax, by)), ((ay, bx),)),
@@ -788,6 +900,19 @@ def _sandwich(left, right) -> tuple:
     (components x, y, z, w) for constant quaternions given as tuples of floats."""
     cols = [_qmul(left, _qmul(tuple(float(c) for c in e), right)) for e in np.eye(4)]
     return tuple(tuple(float(cols[j][i]) for j in range(4)) for i in range(4))
+
+
+@functools.lru_cache(maxsize=1024)
+def _sandwich_matrix(left, right, scale: float = 1.0) -> np.ndarray:
+    """:func:`_sandwich` as a ``(4, 4)`` array times ``scale``: applied to quaternions stored as
+    rows of a ``(4, F)`` array it is one matrix product (several times faster than the
+    sixteen component products)."""
+    m = np.array(_sandwich(left, right)) * scale
+    m.setflags(write=False)
+    return m
+
+
+_IDENTITY_Q = (0.0, 0.0, 0.0, 1.0)
 
 
 def _qconj(q):
@@ -808,6 +933,9 @@ def _qrot_inv(q, v):
     """``q*`` applied to ``v`` (the inverse rotation): :func:`_qrot` of ``(−q⃗, w)`` without
     forming the negated components (negation is exact: the same numbers)."""
     x, y, z, w = q
+    if not any(isinstance(c, float) for c in (x, y, z, w, *v)):         # all animated: no zeros to skip
+        t0, t1, t2 = 2.0 * (z * v[1] - y * v[2]), 2.0 * (x * v[2] - z * v[0]), 2.0 * (y * v[0] - x * v[1])
+        return (v[0] + w * t0 + z * t1 - y * t2, v[1] + w * t1 + x * t2 - z * t0, v[2] + w * t2 + y * t0 - x * t1)
     t = (2.0 * _ps(((z, v[1]),), ((y, v[2]),)), 2.0 * _ps(((x, v[2]),), ((z, v[0]),)),
          2.0 * _ps(((y, v[0]),), ((x, v[1]),)))
     return (v[0] + _ps(((w, t[0]), (z, t[1])), ((y, t[2]),)),
@@ -816,7 +944,8 @@ def _qrot_inv(q, v):
 
 
 def _qbetween(a, b):
-    """:func:`autorig.math.quat_between` of unit vector components ``a`` onto ``b``."""
+    """:func:`autorig.math.quat_between` of unit vector components ``a`` onto ``b``, as the
+    rows ``(4, …)`` of one array (x, y, z, w)."""
     cx = _ps(((a[1], b[2]),), ((a[2], b[1]),))
     cy = _ps(((a[2], b[0]),), ((a[0], b[2]),))
     cz = _ps(((a[0], b[1]),), ((a[1], b[0]),))
@@ -824,9 +953,12 @@ def _qbetween(a, b):
     n = np.sqrt(np.maximum(2.0 * cw, 0.0))    # |a × b|² + (1 + a·b)² = 2(1 + a·b) for unit a, b
     if np.all(n > 1e-9):
         inv = 1.0 / n
-        return cx * inv, cy * inv, cz * inv, cw * inv
+        out = np.empty((4,) + np.shape(inv))
+        for row, c in zip(out, (cx, cy, cz, cw)):
+            np.multiply(c, inv, out=row)
+        return out
     q = quat_between(_join3(np.broadcast_arrays(*a)), _join3(np.broadcast_arrays(*b)))   # opposite: 180° flips
-    return _qc(q) if q.ndim == 1 else (q[..., 0], q[..., 1], q[..., 2], q[..., 3])
+    return np.ascontiguousarray(np.moveaxis(q, -1, 0))
 
 
 def _qentry(q, prescaled: bool = False):
@@ -937,18 +1069,23 @@ def _advanced_frames(inp, quats, dirs, pts, fraction, pim, ref, right=None):
             up, up_ok = _unit_c(_perp_c(s, d))
         else:                                        # interpolate_up_by_angle
             su, s_ok = _unit_c(_perp_c(s, d))
-            eu, e_ok = _unit_c(_perp_c(e, d))
-            if not (np.all(s_ok) and np.all(e_ok)):
-                su, eu = (tuple(np.where(s_ok, su[i], eu[i]) for i in range(3)),
-                          tuple(np.where(e_ok, eu[i], su[i]) for i in range(3)))
-            phi = np.arctan2(_dot_c(d, _cross_c(su, eu)), _dot_c(su, eu))
+            if not np.all(s_ok):                     # no start up ⟂ the bone: the end's (then no turn)
+                eu, _ = _unit_c(_perp_c(e, d))
+                su = tuple(np.where(s_ok, su[i], eu[i]) for i in range(3))
+            ds = _cross_c(d, su)
+            # the turn from su to the end up's part ⟂ the bone, from the end up's coordinates
+            # in (su, d × su): neither projecting nor normalizing it (atan2 ignores the factor)
+            ec, es = _dot_c(su, e), _dot_c(ds, e)
+            phi = np.arctan2(es, ec)
+            e_ok = ec * ec + es * es > 1e-24         # |end up ⟂ bone| > 1e-12, else no turn
+            if not np.all(e_ok):
+                phi = np.where(e_ok, phi, 0.0)
             # cos and sin of the turn from tan of its half (|turn| < π: joints before the end
             # have fraction < 1): one transcendental call instead of two, ~10× cheaper here
             tau = np.tan((0.5 * fraction[k]) * phi)
             t2 = tau * tau
             inv = 1.0 / (1.0 + t2)
             ca, sa = (1.0 - t2) * inv, (2.0 * tau) * inv
-            ds = _cross_c(d, su)
             up = tuple(ca * su[i] + sa * ds[i] for i in range(3))
             up_ok = (up[0] != 0.0) | (up[1] != 0.0) | (up[2] != 0.0)
         cur = _qentry(o)                              # the transported frame's entries, on demand
@@ -962,10 +1099,9 @@ def _advanced_frames(inp, quats, dirs, pts, fraction, pim, ref, right=None):
         w1 = up
         w2 = _cross_c(d, w1)
         cols = (d, tuple(sgn * c for c in w1), tuple(sgn * c for c in w2)) if sign == 0.0 else (d, w1, w2)
-        # O = W @ localᵀ (@ right): O[r][c] = Σ_j W[r][j]·K[j][c], K constant
+        # O = W @ localᵀ (@ right), K constant; W's columns are d, up, d × up
         K = local.T if right is None or right[k] is None else local.T @ right[k]
-        new = [[_ps(((cols[0][r], float(K[0, c])), (cols[1][r], float(K[1, c])), (cols[2][r], float(K[2, c]))))
-                for c in range(3)] for r in range(3)]
+        new = _times_const([[cols[j][r] for j in range(3)] for r in range(3)], K)
         if not np.all(up_ok):
             keep = [[cur(r, c) for c in range(3)] for r in range(3)]
             if right is not None and right[k] is not None:
@@ -982,6 +1118,19 @@ def _split3(v):
 def _mm(a, b):
     """Product of two 3×3 matrices given as rows of components (constant zeros skipped)."""
     return [[_ps(((a[r][0], b[0][c]), (a[r][1], b[1][c]), (a[r][2], b[2][c]))) for c in range(3)] for r in range(3)]
+
+
+def _times_const(m, K) -> np.ndarray:
+    """``M @ K`` for a 3×3 matrix ``M`` of ``(F,)`` components ``m[r][c]`` (nested lists or a
+    ``(3, 3, F)`` array) and a constant ``K (3, 3)``: a ``(3, 3, F)`` array, from one matrix
+    product (several times faster than the 27 component products)."""
+    if not isinstance(m, np.ndarray):
+        rows = m
+        m = np.empty((3, 3) + np.broadcast_shapes(*(np.shape(c) for row in rows for c in row)))
+        for r in range(3):
+            for c in range(3):
+                m[r, c] = rows[r][c]
+    return np.matmul(np.asarray(K).T, m)          # row r: Kᵀ @ M[r]
 
 
 def _const_rows(m):
@@ -1045,13 +1194,16 @@ def _spline_reference(chain):
 
 def _solve_framed(chain, inp, model: PowerBasisCurve, lengths, scale, pim):
     """:func:`solve_spline_ik` for constant rest data on an animated power-basis curve, in
-    components over frames (the common case; same results as the general path)."""
+    components over frames (the common case; same results as the general path).
+    ``lengths``: the bones' chord lengths, ``(J−1,)``, or ``(F, J−1)`` with animated stretch."""
     ref = _spline_reference(chain)
     F = model.frames
     J = chain.count
     offset = _f(inp["offset"])
     u0 = np.broadcast_to(model.lo + offset * (model.hi - model.lo), (F,))
-    us, pts = _chord_chain(model, u0, [lengths[..., k] for k in range(J - 1)])
+    # one length per bone: a scalar, or a contiguous (F,) row when stretch animates it
+    bones = np.ascontiguousarray(np.moveaxis(lengths, -1, 0))
+    pts = _chord_chain(model, u0, list(bones))
     # parallel transport (module doc, step 3): o_k = between(pre_d, d_k) ⊗ pre with
     # pre = o_{k−1} ⊗ r_k (r_k = q_ref[k−1]* ⊗ q_ref[k], the rest step) and pre_d the bone's
     # local axis through pre. In joint k−1's frame that is o_k = o_{k−1} ⊗ q_k ⊗ r_k with
@@ -1083,8 +1235,8 @@ def _solve_framed(chain, inp, model: PowerBasisCurve, lengths, scale, pim):
         bends.append(bend)
         if k == J - 2 and not advanced:                     # the last orientation has no use
             break
-        step = _qmul(bend, ref.r[k])
-        o = step if prev is None else _qmul(prev, step)
+        step = _sandwich_matrix(_IDENTITY_Q, ref.r[k]) @ bend          # bend ⊗ r_k
+        o = tuple(step) if prev is None else _qmul(prev, step)
         o = tuple(np.broadcast_to(c, (F,)) for c in o)
         quats.append(o)
         prev = o
@@ -1129,11 +1281,9 @@ def _solve_framed(chain, inp, model: PowerBasisCurve, lengths, scale, pim):
                 right = _qmul(right, _qc(ref.ra[k]))
             if left is not None and all(isinstance(c, float) for c in left + right):
                 # left ⊗ q ⊗ right is linear in q: one constant 4×4 product instead of two ⊗
-                A = _sandwich(tuple(float(c) for c in left), tuple(float(c) for c in right))
-                b = bends[k]
                 # √2 folded into the constant matrix: the entries' products 2·a·b are single products
-                local = tuple(_ps(tuple((A[i][j] * _SQRT2, b[j]) for j in range(4))) for i in range(4))
-                euler_from_entries(_qentry(local, prescaled=True), order, (F,), out=rot[k])
+                A = _sandwich_matrix(tuple(float(c) for c in left), tuple(float(c) for c in right), _SQRT2)
+                euler_from_entries(_qentry(A @ bends[k], prescaled=True), order, (F,), out=rot[k])
                 continue
             else:
                 local = _qmul(bends[k], right)
@@ -1143,8 +1293,8 @@ def _solve_framed(chain, inp, model: PowerBasisCurve, lengths, scale, pim):
             continue
         # local rotation JOᵀ O_{k−1}ᵀ O_k RAᵀ = Bᵀ C with B = O_{k−1} JO, C = O_k RAᵀ
         jo = np.eye(3) if ref.jo[k] is None else quat_to_matrix(ref.jo[k]).T
-        B = _const_rows(jo) if k == 0 else (mats[k - 1] if ref.jo[k] is None else _mm(mats[k - 1], _const_rows(jo)))
-        C = mats[k] if ref.ra[k] is None else _mm(mats[k], _const_rows(quat_to_matrix(ref.ra[k])))
+        B = _const_rows(jo) if k == 0 else (mats[k - 1] if ref.jo[k] is None else _times_const(mats[k - 1], jo))
+        C = mats[k] if ref.ra[k] is None else _times_const(mats[k], quat_to_matrix(ref.ra[k]))
         euler_from_entries(lambda r, c, B=B, C=C: _ps(((B[0][r], C[0][c]), (B[1][r], C[1][c]), (B[2][r], C[2][c]))),
                   order, (F,), out=rot[k])
     return np.moveaxis(rot, 0, 1), scale, _join3(pts[0])
@@ -1184,7 +1334,7 @@ def solve_spline_ik(chain, inp, pim):
         lengths = lengths * scale[..., None]
     if isinstance(model, PowerBasisCurve) and model.frames and constant_rest(chain) \
             and all(np.ndim(inp[name]) <= 1 for name in ("offset", "roll", "twist")) and lengths.ndim <= 2:
-        return _solve_framed(chain, inp, model, np.broadcast_to(lengths, (model.frames, J - 1)), scale, pim)
+        return _solve_framed(chain, inp, model, lengths, scale, pim)
     positions, _ = spline_joint_positions(local_curve, lengths, inp["offset"], model=model)   # (..., J, 3)
     bones = positions[..., 1:, :] - positions[..., :-1, :]                        # (..., J−1, 3)
     ref_pos, ref_ori = reference_pose(chain)
