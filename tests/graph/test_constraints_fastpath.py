@@ -312,3 +312,263 @@ def test_parent_constraint_two_targets_equals_matrix_products():
     expected = C.local_rotate_from_world(r_world, cpim)
     np.testing.assert_allclose(euler_to_matrix(np.radians(out["pc.constraintRotate"])),
                                euler_to_matrix(expected), atol=1e-10)
+
+
+def _orient_world_construction(pm, rot, order, jo_t, ra_t, offset, cpim, jo_c, ra_c):
+    """The documented orientConstraint chain of one target, by packed matrices (autorig.math):
+    ``W = GS(P) @ JO_t @ R @ RA_t``, times the offset, ``L = GS(cpim @ W)``, then
+    ``inv(JO_c) @ L @ inv(RA_c)`` (all angles radians, xyz except ``order``)."""
+    from autorig.math import euler_to_matrix
+
+    w = orthonormalize(pm[..., :3, :3]) @ euler_to_matrix(jo_t) @ euler_to_matrix(rot, order) @ euler_to_matrix(ra_t)
+    w = w @ euler_to_matrix(offset)
+    local = orthonormalize(cpim[..., :3, :3] @ w)
+    return np.swapaxes(euler_to_matrix(jo_c), -1, -2) @ local @ np.swapaxes(euler_to_matrix(ra_c), -1, -2)
+
+
+@pytest.mark.parametrize("cpim_kind", ["identity", "constant", "animated"])
+@pytest.mark.parametrize("with_offset", [False, True])
+def test_orient_one_target_equals_the_documented_matrix_construction(cpim_kind, with_offset):
+    """One target, weight 1: the node's direct matrix path (no quaternions, offset folded with the
+    rotate axis when there is no parent space) equals the packed construction, including frames
+    whose matrices are degenerate (a zero X axis: Gram–Schmidt's fallback)."""
+    from autorig.math import euler_to_matrix
+
+    rng = np.random.default_rng(41)
+    frames = 48
+    pm = np.tile(np.eye(4), (frames, 1, 1))
+    pm[:, :3, :3] = general_matrices(rng, frames)
+    pm[5, :3, 0] = 0.0                                        # degenerate target frame
+    rot = np.radians(rng.uniform(-180, 180, (frames, 3)))
+    jo_t, ra_t = np.radians(rng.uniform(-90, 90, 3)), np.radians(rng.uniform(-90, 90, 3))
+    offset = np.radians(rng.uniform(-180, 180, 3)) if with_offset else np.zeros(3)
+    jo_c, ra_c = np.radians(rng.uniform(-90, 90, 3)), np.radians(rng.uniform(-90, 90, 3))
+    if cpim_kind == "identity":
+        cpim = np.eye(4)
+    elif cpim_kind == "constant":
+        cpim = np.eye(4)
+        cpim[:3, :3] = general_matrices(rng, 1)[0]
+    else:
+        cpim = np.tile(np.eye(4), (frames, 1, 1))
+        cpim[:, :3, :3] = general_matrices(rng, frames)
+        cpim[9, :3, 1] = cpim[9, :3, 0]                      # a rank-2 parent: degenerate product
+    g = Graph()
+    g.create_node("orientConstraint", "oc")
+    for k, v in (("targetParentMatrix", pm), ("targetRotate", np.degrees(rot)), ("targetRotateOrder", "zxy"),
+                 ("targetJointOrient", np.degrees(jo_t)), ("targetRotateAxis", np.degrees(ra_t))):
+        g.set_attr(f"oc.target[0].{k}", v)
+    for k, v in (("offset", np.degrees(offset)), ("constraintParentInverseMatrix", cpim),
+                 ("constraintJointOrient", np.degrees(jo_c)), ("constraintRotateAxis", np.degrees(ra_c)),
+                 ("constraintRotateOrder", "yxz")):
+        g.set_attr(f"oc.{k}", v)
+    out = np.radians(np.asarray(g.evaluate(["oc.constraintRotate"], chunk_size=16)["oc.constraintRotate"]))
+    assert np.all(np.isfinite(out))
+    expected = _orient_world_construction(pm, rot, "zxy", jo_t, ra_t, offset, cpim, jo_c, ra_c)
+    np.testing.assert_allclose(euler_to_matrix(out, "yxz"), expected, atol=1e-9)
+
+
+def _orient_graph(pms, weights, interp, cpim):
+    g = Graph()
+    g.create_node("orientConstraint", "oc")
+    g.set_attr("oc.interpType", interp)
+    for i, (pm, w) in enumerate(zip(pms, weights)):
+        g.set_attr(f"oc.target[{i}].targetParentMatrix", pm)
+        g.set_attr(f"oc.target[{i}].targetWeight", w)
+    g.set_attr("oc.constraintParentInverseMatrix", cpim)
+    g.set_attr("oc.constraintJointOrient", (10.0, -30.0, 45.0))
+    return g
+
+
+@pytest.mark.parametrize("interp", ["average", "shortest", "longest"])
+def test_orient_weight_on_one_target_equals_the_general_blend(interp):
+    """All the weight on one target in every frame (an IK/FK switch at rest): the node follows that
+    target alone. The same inputs through the general noFlip blend (never shortcut) and a one-target
+    constraint give the same rotation; weight on two targets in even one frame blends them all."""
+    from autorig.math import euler_to_matrix
+
+    rng = np.random.default_rng(42)
+    frames = 50
+    pms = []
+    for _ in range(3):
+        pm = np.tile(np.eye(4), (frames, 1, 1))
+        pm[:, :3, :3] = general_matrices(rng, frames)
+        pms.append(pm)
+    cpim = np.tile(np.eye(4), (frames, 1, 1))
+    cpim[:, :3, :3] = general_matrices(rng, frames)
+    weights = [np.zeros(frames), rng.uniform(0.2, 2.0, frames), -np.ones(frames)]   # negative counts as 0
+    weights[1][7] = 0.0                                       # a frame with no weight at all: the rest pose
+    rest = (5.0, 6.0, 7.0)
+
+    def run(interp_, pms_, weights_):
+        g = _orient_graph(pms_, weights_, interp_, cpim)
+        g.set_attr("oc.restRotate", rest)
+        return np.radians(np.asarray(g.evaluate(["oc.constraintRotate"], chunk_size=16)["oc.constraintRotate"]))
+
+    fast = run(interp, pms, weights)
+    for other in (run("noFlip", pms, weights), run(interp, pms[1:2], weights[1:2])):
+        np.testing.assert_allclose(euler_to_matrix(fast), euler_to_matrix(other), atol=1e-9)
+    np.testing.assert_allclose(fast[7], np.radians(rest), atol=1e-12)
+    # one frame with weight on target 0 too: a real blend there, the single target elsewhere
+    weights[0] = np.zeros(frames)
+    weights[0][20] = 1.0
+    mixed = run(interp, pms, weights)
+    keep = np.arange(frames) != 20
+    np.testing.assert_allclose(euler_to_matrix(mixed[keep]), euler_to_matrix(fast[keep]), atol=1e-9)
+    from autorig.math import quat_slerp
+
+    q = [quat_from_matrix(orthonormalize(pm[20, :3, :3])) for pm in pms[:2]]
+    t = weights[1][20] / (1.0 + weights[1][20])
+    if interp == "average":
+        s = -1.0 if q[0] @ q[1] < 0 else 1.0
+        b = (1.0 - t) * q[0] + t * s * q[1]
+        b /= np.linalg.norm(b)
+    else:
+        b = quat_slerp(q[0], q[1], t, interp)
+    expected = C.local_rotate_from_world(quat_to_matrix(b), cpim[20], np.radians((10.0, -30.0, 45.0)))
+    np.testing.assert_allclose(euler_to_matrix(mixed[20]), euler_to_matrix(expected), atol=1e-9)
+
+
+def test_orient_no_flip_with_a_resting_target_carries_history_across_chunks():
+    """noFlip keeps each target's history even while one target has no weight (it is never
+    shortcut): a target turning through several half turns while weightless, then blended 50/50,
+    gives the same result in one chunk and in chunks of 1 and 7 frames, and the blend of the
+    whole tracks' sign-continuous quaternions."""
+    frames = 120
+    t = np.linspace(0.0, 1.0, frames)
+    g = Graph()
+    g.create_node("orientConstraint", "oc")
+    g.set_attr("oc.interpType", "noFlip")
+    g.set_attr("oc.target[0].targetRotate", np.stack([0 * t, 40.0 * t, 0 * t], -1))
+    g.set_attr("oc.target[1].targetRotate", np.stack([720.0 * t, 0 * t, 0 * t], -1))
+    w1 = np.where(np.arange(frames) < 60, 0.0, 1.0)
+    g.set_attr("oc.target[1].targetWeight", w1)
+    one = g.evaluate(["oc.constraintRotate"], chunk_size=frames)["oc.constraintRotate"]
+    for chunk in (1, 7):
+        np.testing.assert_allclose(g.evaluate(["oc.constraintRotate"], chunk_size=chunk)["oc.constraintRotate"], one,
+                                   atol=1e-9)
+    # the first half follows target 0 alone
+    r = Rotation.from_euler("xyz", one, degrees=True)
+    np.testing.assert_allclose(r[:60].as_matrix(), Rotation.from_euler("y", 40.0 * t[:60, None], degrees=True).as_matrix(),
+                               atol=1e-9)
+    # the blended half: each target's sign history runs through the weightless frames too, as
+    # the noFlip blend of the whole tracks (checked frame by frame above) gives it
+    q = np.stack([Rotation.from_euler("y", 40.0 * t[:, None], degrees=True).as_quat(),
+                  Rotation.from_euler("x", 720.0 * t[:, None], degrees=True).as_quat()], 1)
+    w = np.stack([np.ones(frames), w1], -1)
+    blended = C.blend_rotations(q, w / w.sum(-1, keepdims=True), "noFlip")
+    np.testing.assert_allclose(r.as_matrix(), quat_to_matrix(blended), atol=1e-9)
+
+
+def test_parent_constraint_weight_on_one_target_equals_one_target():
+    """parentConstraint with all the weight on one of two targets equals the one-target
+    constraint (translation and rotation), and the general noFlip blend of the same inputs."""
+    from autorig.math import euler_to_matrix
+
+    rng = np.random.default_rng(43)
+    frames = 30
+
+    def build(n, interp="shortest"):
+        g = Graph()
+        g.create_node("parentConstraint", "pc")
+        g.set_attr("pc.interpType", interp)
+        r = np.random.default_rng(44)
+        for i in range(2):
+            pm = np.tile(np.eye(4), (frames, 1, 1))
+            pm[:, :3, :3] = general_matrices(r, frames)
+            pm[:, :3, 3] = r.normal(size=(frames, 3))
+            if i >= n and n == 1:
+                continue
+            idx = i if n == 2 else 0
+            for k, v in (("targetParentMatrix", pm), ("targetTranslate", r.normal(size=3)),
+                         ("targetOffsetRotate", (10.0 * i, 20.0, -5.0)), ("targetOffsetTranslate", (0.5, 0.0, i))):
+                g.set_attr(f"pc.target[{idx}].{k}", v)
+        return g
+
+    def run(g):
+        g.set_attr("pc.constraintParentInverseMatrix", cpim)
+        out = g.evaluate(["pc.constraintTranslate", "pc.constraintRotate"])
+        return np.asarray(out["pc.constraintTranslate"]), np.radians(np.asarray(out["pc.constraintRotate"]))
+
+    cpim = np.tile(np.eye(4), (frames, 1, 1))
+    cpim[:, :3, :3] = general_matrices(rng, frames)
+    two = build(2)
+    two.set_attr("pc.target[1].targetWeight", np.zeros(frames))
+    t2, r2 = run(two)
+    t1, r1 = run(build(1))
+    slow = build(2, "noFlip")
+    slow.set_attr("pc.target[1].targetWeight", np.zeros(frames))
+    t3, r3 = run(slow)
+    for t, r in ((t1, r1), (t3, r3)):
+        np.testing.assert_allclose(t2, t, atol=1e-10)
+        np.testing.assert_allclose(euler_to_matrix(r2), euler_to_matrix(r), atol=1e-9)
+
+
+def test_joint_euler_of_a_product_equals_the_packed_product():
+    """``_joint_euler``: Euler of ``inv(JO) @ L @ right @ inv(RA)`` formed from seven entries, for
+    constant and animated factors, equals matrix_to_euler of the packed product."""
+    from autorig.math import euler_to_matrix, matrix_to_euler
+    from autorig.math.components import matrix_components
+
+    rng = np.random.default_rng(45)
+    frames = 20
+    L = Rotation.random(frames, random_state=rng).as_matrix()
+    for jo, ra, right, order in ((np.zeros(3), np.zeros(3), None, "xyz"),
+                                 (rng.uniform(-2, 2, 3), np.zeros(3), None, "zyx"),
+                                 (np.zeros(3), rng.uniform(-2, 2, 3), euler_to_matrix(rng.uniform(-2, 2, 3)), "yzx"),
+                                 (rng.uniform(-2, 2, 3), rng.uniform(-2, 2, 3),
+                                  Rotation.random(frames, random_state=rng).as_matrix(), "xzy"),
+                                 (np.array([0.0, 1e-18, 0.0]), rng.uniform(-2, 2, (frames, 3)), None, "zxy"),
+                                 (rng.uniform(-2, 2, (frames, 3)), np.zeros(3), euler_to_matrix(rng.uniform(-2, 2, 3)),
+                                  "yxz")):
+        expected = np.swapaxes(euler_to_matrix(jo), -1, -2) @ L
+        if right is not None:
+            expected = expected @ right
+        expected = expected @ np.swapaxes(euler_to_matrix(ra), -1, -2)
+        got = C._joint_euler(matrix_components(L), jo, ra, order, right=right)
+        np.testing.assert_allclose(euler_to_matrix(got, order), expected, atol=1e-12)
+        np.testing.assert_allclose(got, matrix_to_euler(expected, order), atol=1e-9)
+    # a constant L stays constant
+    got = C._joint_euler(matrix_components(L[0]), np.array([0.3, 0.0, -0.2]), np.zeros(3), "xyz")
+    assert got.shape == (3,)
+
+
+@pytest.mark.parametrize("node", ["pointConstraint", "poleVectorConstraint"])
+@pytest.mark.parametrize("space", ["identity", "animated"])
+def test_point_and_pole_one_target_equal_the_documented_formulas(node, space):
+    """One target (its pivot at the parent's origin, or offset from it), an identity or animated
+    parent inverse, an offset, animated weights with weightless frames: pointConstraint's
+    ``cpim @ P·rp + offset`` and poleVectorConstraint's ``cpim₃ (P·rp − S·t) + offset``, or the
+    rest where no weight is set."""
+    from autorig.math import transform_points, transform_vectors
+
+    rng = np.random.default_rng(46)
+    frames = 30
+    pm = np.tile(np.eye(4), (frames, 1, 1))
+    pm[:, :3, :3] = general_matrices(rng, frames)
+    pm[:, :3, 3] = rng.normal(size=(frames, 3))
+    cpim = np.eye(4) if space == "identity" else np.tile(np.eye(4), (frames, 1, 1))
+    if space == "animated":
+        cpim[:, :3, :3] = general_matrices(rng, frames)
+        cpim[:, :3, 3] = rng.normal(size=(frames, 3))
+    pivot_space = np.tile(np.eye(4), (frames, 1, 1))
+    pivot_space[:, :3, :3] = general_matrices(rng, frames)
+    weight = rng.uniform(0.5, 2.0, frames)
+    weight[4] = 0.0
+    offset, rest, rp = rng.normal(size=3), rng.normal(size=3), rng.normal(size=3)
+    for local in (np.zeros(3), rng.normal(size=3)):
+        g = Graph()
+        g.create_node(node, "k")
+        for k, v in (("target[0].targetParentMatrix", pm), ("target[0].targetTranslate", local),
+                     ("target[0].targetWeight", weight), ("constraintParentInverseMatrix", cpim),
+                     ("offset", offset), ("restTranslate", rest), ("constraintRotatePivot", rp)):
+            g.set_attr(f"k.{k}", v)
+        if node == "poleVectorConstraint":
+            g.set_attr("k.pivotSpace", pivot_space)
+        out = np.asarray(g.evaluate(["k.constraintTranslate"])["k.constraintTranslate"])
+        world = transform_points(pm, local)
+        if node == "pointConstraint":
+            expected = transform_points(cpim, world) + offset - rp
+        else:
+            expected = transform_vectors(cpim, world - transform_points(pivot_space, rp)) + offset
+        expected[4] = rest
+        np.testing.assert_allclose(out, expected, atol=1e-10)

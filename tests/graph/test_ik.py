@@ -326,3 +326,126 @@ def test_straight_rest_chain_with_pole_bends_toward_pole_without_flips(noise, po
     for k in range(2):
         np.testing.assert_allclose(out[f"ik.outRotate[{k}]"], exact[f"ik.outRotate[{k}]"], atol=1e-3)
     np.testing.assert_allclose(exact["ik.outRotate[1]"][:, :2], 0.0, atol=1e-9)
+
+
+def _rp_rotates(translates, goal, pole, *, joint_orients=None, orders=None, preferred=None, chunk=4096,
+                parent_matrix=None):
+    """outRotate[0], outRotate[1] of an RP handle given rest ``translates`` (constant or animated
+    per joint), ``goal``/``pole`` per frame and an optional ``parent_matrix`` (F, 4, 4)."""
+    g = Graph()
+    g.create_node("ikHandle", "ik")
+    for i, t in enumerate(translates):
+        g.set_attr(f"ik.joint[{i}].jointTranslate", t)
+        g.set_attr(f"ik.joint[{i}].jointOrient", (joint_orients or [(0, 0, 0)] * 3)[i])
+        g.set_attr(f"ik.joint[{i}].jointRotateOrder", (orders or ["xyz"] * 3)[i])
+        g.set_attr(f"ik.joint[{i}].jointPreferredAngle", (preferred or [(0, 0, 0)] * 3)[i])
+    inputs = {"ik.handleMatrix": goal, "ik.poleVector": pole}
+    if parent_matrix is not None:
+        inputs["ik.startJointParentMatrix"] = parent_matrix
+    out = g.evaluate(["ik.outRotate[0]", "ik.outRotate[1]"], inputs=inputs, chunk_size=chunk)
+    return np.asarray(out["ik.outRotate[0]"]), np.asarray(out["ik.outRotate[1]"])
+
+
+def _goal_matrices(p):
+    m = np.tile(np.eye(4), (len(p), 1, 1))
+    m[:, :3, 3] = p
+    return m
+
+
+@pytest.mark.parametrize("case", ["stretched", "same_every_frame", "turning"])
+def test_rp_with_animated_rest_translates_equals_frame_by_frame_constant_chains(case):
+    """Animated bone translates (a soft-IK / stretch scale, or exactly repeated values, or bones
+    that turn) solve every frame as the constant chain of that frame's rest data would."""
+    rng = np.random.default_rng(31)
+    F = 12
+    base = [rng.normal(size=3), rng.normal(size=3) * 2, rng.normal(size=3) * 2]
+    jo = [rng.uniform(-60, 60, 3) for _ in range(3)]
+    orders = ["zxy", "xzy", "xyz"]
+    preferred = [(0, 0, 0), (0, 0, -25.0), (0, 0, 0)]
+    if case == "stretched":        # each bone scaled by its own factor per frame (directions kept)
+        translates = [base[0], base[1] * rng.uniform(0.5, 2.0, (F, 1)), base[2] * rng.uniform(0.5, 2.0, (F, 1))]
+    elif case == "same_every_frame":
+        translates = [np.tile(base[0], (F, 1)), np.tile(base[1], (F, 1)), np.tile(base[2], (F, 1))]
+    else:                          # the bones change direction: the reference is rebuilt per frame
+        translates = [base[0], base[1] + rng.normal(size=(F, 3)) * 0.3, base[2]]
+    goal = base[0] + rng.normal(size=(F, 3)) * 2.0
+    goal[:3] = np.broadcast_to(translates[0], (F, 3))[:3]     # goal at the start joint: the reference direction
+    pole = rng.normal(size=(F, 3))
+    pole[5] = 0.0                                             # no pole: the last good plane
+    r0, r1 = _rp_rotates(translates, _goal_matrices(goal), pole, joint_orients=jo, orders=orders,
+                         preferred=preferred)
+    for f in (0, 1, 2, 4, 7, 11):     # independent solves of each frame's constant chain
+        rest = [np.broadcast_to(t, (F, 3))[f] for t in translates]
+        e0, e1 = _rp_rotates(rest, _goal_matrices(goal[f:f + 1]), pole[f:f + 1], joint_orients=jo, orders=orders,
+                             preferred=preferred)
+        np.testing.assert_allclose(r0[f], e0[0], atol=1e-9)
+        np.testing.assert_allclose(r1[f], e1[0], atol=1e-9)
+
+
+def test_rp_goal_and_pole_in_an_animated_parent_space_equal_the_inverse_parent_construction():
+    """The goal and pole enter the start joint's parent space by inv(parent) (adjugate on components):
+    the same as solving with goal and pole transformed by numpy's inverse beforehand; a parent that
+    is singular at some frames (zero scale) stays finite (pseudo-inverse there)."""
+    from scipy.spatial.transform import Rotation as R
+
+    rng = np.random.default_rng(32)
+    F = 40
+    pm = np.tile(np.eye(4), (F, 1, 1))
+    pm[:, :3, :3] = R.random(F, random_state=rng).as_matrix() * rng.uniform(0.5, 2.0, (F, 1, 3))
+    pm[:, :3, :3] += rng.normal(size=(F, 3, 3)) * 0.2        # shear too
+    pm[:, :3, 3] = rng.normal(size=(F, 3))
+    translates = [rng.normal(size=3), (2.0, 0.3, 0.0), (1.5, -0.2, 0.4)]
+    goal = rng.normal(size=(F, 3)) * 2
+    pole = rng.normal(size=(F, 3))
+    r0, r1 = _rp_rotates(translates, _goal_matrices(goal), pole, parent_matrix=pm, chunk=16)
+    inv = np.linalg.inv(pm)
+    goal_local = np.einsum("fij,fj->fi", inv[:, :3, :3], goal) + inv[:, :3, 3]
+    pole_local = np.einsum("fij,fj->fi", inv[:, :3, :3], pole)
+    e0, e1 = _rp_rotates(translates, _goal_matrices(goal_local), pole_local, chunk=16)
+    np.testing.assert_allclose(r0, e0, atol=1e-9)
+    np.testing.assert_allclose(r1, e1, atol=1e-9)
+    pm[7, :3, :3] = 0.0                                       # singular frame
+    r0, r1 = _rp_rotates(translates, _goal_matrices(goal), pole, parent_matrix=pm, chunk=16)
+    assert np.all(np.isfinite(r0)) and np.all(np.isfinite(r1))
+    keep = np.arange(F) != 7
+    np.testing.assert_allclose(r0[keep], e0[keep], atol=1e-9)
+
+
+def test_sc_plane_normal_in_an_animated_parent_space_equals_the_transpose_construction():
+    """ikSCsolver under an animated, scaled and sheared start parent P: the handle-rotated rest
+    normal n enters P's space as a normal, Pᵀ·n (so a world direction d is in the chain's plane
+    iff P⁻¹·d is in the local one). Checked against solving with an identity parent and a handle
+    built by hand: its translation P⁻¹·goal and a rotation carrying the rest normal (+Z here)
+    onto Pᵀ·n."""
+    from scipy.spatial.transform import Rotation as R
+
+    rng = np.random.default_rng(33)
+    F = 25
+    pm = np.tile(np.eye(4), (F, 1, 1))
+    pm[:, :3, :3] = R.random(F, random_state=rng).as_matrix() * rng.uniform(0.5, 2.0, (F, 1, 3))
+    pm[:, :3, :3] += rng.normal(size=(F, 3, 3)) * 0.2
+    pm[:, :3, 3] = rng.normal(size=(F, 3))
+    hm = np.tile(np.eye(4), (F, 1, 1))
+    hm[:, :3, :3] = R.random(F, random_state=rng).as_matrix()
+    hm[:, :3, 3] = rng.normal(size=(F, 3)) * 3
+
+    def solve(start_parent, handle):
+        g = Graph()
+        build_chain(g, [(0.3, 0, 0), (3, 0, 0), (3, 0, 0)], preferred=[(0, 0, 0), (0, 0, 30), (0, 0, 0)],
+                    solver="ikSCsolver")
+        g.disconnect("hdl.worldMatrix", "ik.handleMatrix")
+        out = g.evaluate(["ik.outRotate[0]", "ik.outRotate[1]"],
+                         inputs={"ik.startJointParentMatrix": start_parent, "ik.handleMatrix": handle}, chunk_size=8)
+        return [np.asarray(out[f"ik.outRotate[{k}]"]) for k in range(2)]
+
+    got = solve(pm, hm)
+    inv = np.linalg.inv(pm)
+    n_local = np.einsum("fji,fj->fi", pm[:, :3, :3], hm[:, :3, 2])          # Pᵀ · (handle's Z axis)
+    n_local /= np.linalg.norm(n_local, axis=-1, keepdims=True)
+    handle = np.tile(np.eye(4), (F, 1, 1))
+    for f in range(F):
+        handle[f, :3, :3] = R.align_vectors([n_local[f]], [[0.0, 0.0, 1.0]])[0].as_matrix()
+    handle[:, :3, 3] = np.einsum("fij,fj->fi", inv[:, :3, :3], hm[:, :3, 3]) + inv[:, :3, 3]
+    expected = solve(np.eye(4), handle)
+    for k in range(2):
+        np.testing.assert_allclose(got[k], expected[k], atol=1e-8)

@@ -54,7 +54,10 @@ Conventions (rigging-math §1–§2):
   sign nearest its previous frame, carried across frame chunks), ``average`` (every target
   in the first one's hemisphere, normalized weighted sum), ``shortest`` / ``longest``
   (sequential slerp along the short / long arc; order dependent), ``cache`` (evaluated
-  as noFlip: a batched evaluation *is* the cache). Default ``average``.
+  as noFlip: a batched evaluation *is* the cache). Default ``average``. Where one target carries
+  all the weight in every frame (an IK/FK switch at rest), average, shortest and longest follow
+  it directly (the blend of one rotation is that rotation); noFlip and cache always blend, to
+  keep every target's history.
 - History-dependent fallbacks (aim/up parallel, aim target at the pivot) reuse the last
   good frame of the same evaluation, carried across chunks with ``inp.carry``.
 """
@@ -78,6 +81,7 @@ from autorig.math.components import (
     cquat_multiply,
     cquat_slerp,
     cquat_to_components,
+    euler_from_entries,
     euler_to_components,
     euler_to_cquat,
     linear_combination,
@@ -141,8 +145,9 @@ def _f(x) -> np.ndarray:
 # =========================================================================== frames and matrices
 
 def _is_zero(a) -> bool:
+    """True for an all-zero constant (no frame axis). (ndarray methods: cheaper than np.any per call.)"""
     a = np.asarray(a)
-    return a.ndim <= 1 and not np.any(a)
+    return a.ndim <= 1 and not a.any()
 
 
 def _rot_or_none(angles, order="xyz"):
@@ -243,41 +248,87 @@ def local_rotate_from_world(world_rot, parent_inverse=None, joint_orient=None, r
 
 def _is_identity(m) -> bool:
     m = np.asarray(m)
-    return m.ndim == 2 and np.array_equal(m, np.eye(m.shape[0]))
+    return m.ndim == 2 and bool((m == np.eye(m.shape[0])).all())
 
 
-def _local_rotation_comp(world_c, parent_inverse):
-    """``orthonormalize(cpim @ R)`` in components (``R`` itself when cpim is a constant identity)."""
-    if parent_inverse is None:
-        return world_c
+def _rotation_identity(parent_inverse) -> bool:
+    """True for a constant parent inverse whose 3×3 is the identity (to 1e-15): no parent space to enter."""
     pim = _f(parent_inverse)
-    if pim.ndim == 2 and np.allclose(pim[:3, :3], np.eye(3), rtol=0, atol=1e-15):
-        return world_c
-    return components_orthonormal_product(pim if pim.ndim > 2 else matrix_components(pim), world_c)
+    return pim.ndim == 2 and float(np.abs(pim[:3, :3] - np.eye(3)).max()) <= 1e-15
 
 
-def _joint_euler(r, joint_orient, rotate_axis, rotate_order) -> np.ndarray:
-    """``rotate (..., 3)``: ``inv(JO) @ L @ inv(RA)`` of the component matrix ``r = L``, decomposed in
-    ``rotate_order`` (rigging-math §2). Pass ``r`` without keeping it: each step drops the previous
-    one (fewer live temporaries, fewer fresh pages)."""
+def _local_rotation_comp(world_c, parent_inverse, right=None):
+    """``orthonormalize(cpim @ R @ right)`` in components (``R`` itself when cpim is a constant
+    identity and there is no ``right``, a rotation ``(..., 3, 3)`` or None). Only the two columns
+    Gram–Schmidt reads are multiplied, except for degenerate frames."""
+    if right is not None:
+        rc = matrix_components(right)
+        r2 = components_matmul(world_c, rc, cols=2)
+
+        def full():
+            return components_matmul(world_c, rc)
+    else:
+        r2 = world_c
+
+        def full():
+            return world_c
+    if parent_inverse is None or _rotation_identity(parent_inverse):
+        return full()
+    pim = _f(parent_inverse)
+    a = pim if pim.ndim > 2 else matrix_components(pim)
+    return components_orthonormalize(components_matmul(a, r2, cols=2), full=lambda: components_matmul(a, full()))
+
+
+def _joint_euler(r, joint_orient, rotate_axis, rotate_order, right=None) -> np.ndarray:
+    """``rotate (..., 3)``: ``inv(JO) @ L @ right @ inv(RA)`` of the component matrix ``r = L``,
+    decomposed in ``rotate_order`` (rigging-math §2); ``right``: an optional rotation
+    ``(..., 3, 3)`` (an offset), folded with ``inv(RA)`` into one factor. Only the seven entries the
+    decomposition reads are formed (see :func:`_product_entries`)."""
     jo = _rot_or_none(joint_orient)
-    if jo is not None:
-        r = components_matmul(components_transpose(matrix_components(jo)), r)
     ra = _rot_or_none(rotate_axis)
-    if ra is not None:
-        r = components_matmul(r, components_transpose(matrix_components(ra)))
-    return components_to_euler(r, rotate_order)
+    right = _mm(right, _t(ra))
+    entry = _product_entries(None if jo is None else components_transpose(matrix_components(jo)), r,
+                             None if right is None else matrix_components(right))
+    lead = np.broadcast_shapes(components_shape(r), *(np.shape(x)[:-2] for x in (jo, right) if x is not None))
+    if not lead:
+        return components_to_euler(tuple(tuple(entry(i, j) for j in range(3)) for i in range(3)), rotate_order)
+    return euler_from_entries(entry, rotate_order, lead)
+
+
+def _product_entries(left, m, right):
+    """``entry(r, c)`` of ``left @ m @ right`` for component matrices (``left`` / ``right`` None: the
+    identity). Each entry of ``m @ right`` is formed once, on demand, and only where ``left``'s
+    coefficient is not a constant zero (constant factors skip their zero and one entries)."""
+    cache = {}
+
+    def m_right(a, c):
+        v = cache.get((a, c))
+        if v is None:
+            v = m[a][c] if right is None else linear_combination(m[a], (right[0][c], right[1][c], right[2][c]))
+            cache[(a, c)] = v
+        return v
+
+    def entry(r, c):
+        if left is None:
+            return m_right(r, c)
+        row = left[r]
+        used = [a for a in range(3) if not (isinstance(row[a], float) and row[a] == 0.0)]
+        return linear_combination([row[a] for a in used], [m_right(a, c) for a in used])
+
+    return entry
 
 
 def _rotate_output(world, inp) -> np.ndarray:
     """Shared tail of the rotation constraints: world rotation (component matrix, passed without
-    keeping it) → times ``offset`` → constrained parent space → ``constraintRotate (..., 3)``."""
+    keeping it) → times ``offset`` → constrained parent space → ``constraintRotate (..., 3)``.
+    With no parent space to enter, the offset joins inv(RA) as one constant right factor."""
     off = _rot_or_none(inp["offset"])
-    if off is not None:
-        world = components_matmul(world, matrix_components(off))
-    world = _local_rotation_comp(world, inp["constraintParentInverseMatrix"])
-    return _joint_euler(world, inp["constraintJointOrient"], inp["constraintRotateAxis"],
-                        _scalar_enum(inp["constraintRotateOrder"]))
+    cpim = inp["constraintParentInverseMatrix"]
+    jo, ra = inp["constraintJointOrient"], inp["constraintRotateAxis"]
+    order = _scalar_enum(inp["constraintRotateOrder"])
+    if _rotation_identity(cpim):
+        return _joint_euler(world, jo, ra, order, right=off)
+    return _joint_euler(_local_rotation_comp(world, cpim, off), jo, ra, order)
 
 
 # =========================================================================== weights and history
@@ -364,9 +415,7 @@ def _blend_quats_c(qs, ws, interp, carry: dict | None = None, key: str = "noflip
     """:func:`blend_rotations` of ``n`` component quaternions ``qs`` (see :func:`quat_split`) with
     normalized weights ``ws`` (a list of ``n`` arrays ``(...)`` or floats) → a component quaternion.
     ``unit=True``: the quaternions are unit already (see :func:`cquat_slerp`)."""
-    if isinstance(interp, str):
-        interp = INTERP_TYPES.index(interp)
-    interp = int(np.asarray(interp).reshape(-1)[0]) if np.ndim(interp) else int(interp)
+    interp = _interp_index(interp)
     n = len(qs)
     if n == 1:
         return quat_split(quat_normalize(quat_pack(qs[0])))
@@ -389,6 +438,29 @@ def _blend_quats_c(qs, ws, interp, carry: dict | None = None, key: str = "noflip
         t = wi / acc if np.all(big) else np.where(big, wi / np.where(big, acc, 1.0), 0.0)
         out = cquat_slerp(out, qs[i], t, path, unit=unit)
     return out
+
+
+def _interp_index(interp) -> int:
+    """``INTERP_TYPES`` index of an ``interpType`` value (name, int, or an array: its first element)."""
+    if isinstance(interp, str):
+        return INTERP_TYPES.index(interp)
+    return int(np.asarray(interp).reshape(-1)[0]) if np.ndim(interp) else int(interp)
+
+
+def _sole_target(ws, interp) -> int | None:
+    """Index of the one target that carries all the weight, or None.
+
+    ``ws``: the normalized weight list (:func:`_weight_list`). When every other target's weight is
+    0 in every frame (an IK/FK switch resting on one side), the history-free blends (average,
+    shortest, longest) give that target's rotation (up to the quaternion's sign, i.e. the same
+    rotation), so it can be taken as it is. noFlip and cache keep their per-target history
+    (``inp.carry``), so they always blend."""
+    if len(ws) == 1:
+        return 0
+    if _interp_index(interp) in (0, 4):
+        return None
+    live = [i for i, w in enumerate(ws) if np.any(w != 0.0)]
+    return live[0] if len(live) == 1 else None
 
 
 def _qnormalize_or_c(v, fallback):
@@ -668,10 +740,6 @@ def _stack_last(values, core: int):
     return np.stack([np.broadcast_to(v, lead + v.shape[v.ndim - core:]) for v in values], axis=len(lead))
 
 
-def _weights(elems) -> tuple:
-    return normalized_weights(_stack_last([_f(e["targetWeight"]) for _, e in elems], 0))
-
-
 def _weight_list(elems) -> tuple:
     """:func:`normalized_weights` of the target elements as a list: ``([wᵢ (...)], active (...))``
     (no stacked ``(..., n)`` array: each weight stays contiguous; constants stay floats or 0-d)."""
@@ -695,6 +763,21 @@ def _element_world_quat(e):
         qp = components_to_cquat(components_orthonormalize(matrix_components(pm)))
         q = qp if q is None else cquat_multiply(qp, q)
     return (0.0, 0.0, 0.0, 1.0) if q is None else q
+
+
+def _element_world_rotation(e):
+    """World rotation of one target element as a component matrix: ``GS(P) @ JO @ R @ RA`` with
+    ``GS(P)`` the rotation factor of ``targetParentMatrix`` (as :func:`_element_world_quat`)."""
+    if _is_zero(e["targetJointOrient"]) and _is_zero(e["targetRotateAxis"]):
+        local = _rot_comp_or_none(e["targetRotate"], _scalar_enum(e["targetRotateOrder"]))
+    else:
+        q = _element_local_quat(e)
+        local = None if q is None else cquat_to_components(q)
+    pm = _f(e["targetParentMatrix"])
+    if _is_identity(pm):
+        return _IDENTITY_C if local is None else local
+    p = components_orthonormalize(matrix_components(pm))
+    return p if local is None else components_matmul(p, local)
 
 
 def _rot_comp_or_none(angles, order):
@@ -726,7 +809,8 @@ def _parent_inverse(inp):
 
 
 def _to_local_point(pim, p):
-    return transform_points(pim, p)
+    """``pim @ p`` for points ``p (..., 3)``; a constant identity ``pim`` returns ``p``."""
+    return p if _is_identity(pim) else transform_points(pim, p)
 
 
 def _scalar_enum(v) -> int | np.ndarray:
@@ -744,12 +828,14 @@ def _blended_target_pivot(inp):
     """The targets' weighted world rotate pivot ``(…, 3)`` and the frames where any weight is set,
     or None without targets (point, pole vector and aim constraints all aim at this point).
 
-    One target at a time (``targetParentMatrix @ (T + RT + RP)``), no stacked matrices.
+    One target at a time (``targetParentMatrix @ (T + RT + RP)``), no stacked matrices; a target
+    whose local pivot is the origin is its parent matrix's translation; a lone target needs no
+    weighting (its normalized weight is 1 wherever any weight is set).
     """
     elems = inp.multi("target")
     if not elems:
         return None
-    w, active = _weights(elems)
+    w, active = _weight_list(elems)
     p = None
     for i, (_, e) in enumerate(elems):
         local = _f(e["targetTranslate"])
@@ -757,8 +843,15 @@ def _blended_target_pivot(inp):
             if not _is_zero(e[name]):
                 local = local + _f(e[name])
         pm = _f(e["targetParentMatrix"])
-        world = local if _is_identity(pm) else transform_points(pm, local)
-        term = world * w[..., i, None]
+        if _is_identity(pm):
+            world = local
+        elif _is_zero(local):
+            world = pm[..., :3, 3]
+        else:
+            world = transform_points(pm, local)
+        if len(elems) == 1:   # animated weights still animate the result
+            return np.broadcast_to(world, np.broadcast_shapes(np.shape(w[0]) + (3,), world.shape)), active
+        term = world * np.asarray(w[i])[..., None]
         p = term if p is None else p + term
     return p, active
 
@@ -820,7 +913,11 @@ class PoleVectorConstraint(NodeType):
         p, active = blended
         start = _to_local_point(_f(inp["pivotSpace"]), _f(inp["constraintRotatePivot"]))
         pim = _parent_inverse(inp)
-        out = transform_vectors(pim, p - start) + _f(inp["offset"])
+        out = p - start
+        if not _is_identity(pim):   # the usual pole space is the world
+            out = transform_vectors(pim, out)
+        if not _is_zero(inp["offset"]):
+            out = out + _f(inp["offset"])
         return {"constraintTranslate": _rest_where_inactive(out, rest, active)}
 
 
@@ -848,7 +945,12 @@ class OrientConstraint(NodeType):
         if not elems:
             return {"constraintRotate": rest}
         w, active = _weight_list(elems)
-        out = _rotate_output(cquat_to_components(_blended_target_quat(elems, w, inp)), inp)
+        sole = _sole_target(w, inp["interpType"])
+        if sole is not None:   # no blend: the target's world rotation as a matrix, no quaternion round trip
+            world = _element_world_rotation(elems[sole][1])
+        else:
+            world = cquat_to_components(_blended_target_quat(elems, w, inp))
+        out = _rotate_output(world, inp)
         return {"constraintRotate": _rest_where_inactive(out, rest, active)}
 
 
@@ -890,6 +992,9 @@ class ParentConstraint(NodeType):
         if not elems:
             return {"constraintTranslate": _f(inp["restTranslate"]), "constraintRotate": _f(inp["restRotate"])}
         w, active = _weight_list(elems)
+        sole = _sole_target(w, inp["interpType"])
+        if sole is not None:   # one target carries all the weight: follow it alone
+            elems, w = [elems[sole]], [w[sole]]
         # two or more candidates are blended as quaternions: build them as quaternions
         many = len(elems) > 1
         return _parent_output(inp, *_parent_candidates(elems, quats=many), w, active, quats=many)

@@ -65,6 +65,8 @@ Conventions:
 
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 
 from autorig.errors import GraphError
@@ -72,7 +74,8 @@ from autorig.graph.node import Attr, NodeType, register_node
 from autorig.graph.nodes.constraints import _scalar_enum, hold_last_good
 from autorig.math import (affine_inverse, cross, dot, euler_to_matrix, frame_from_axes, least_parallel_axis,
                           matrix_to_euler, norm, normalize, orthonormalize, transform_points, transform_vectors)
-from autorig.math.components import euler_from_entries, orthonormal_apply, vector_from_components
+from autorig.math.components import (contiguous_components, euler_from_entries, orthonormal_apply,
+                                     vector_components, vector_from_components)
 
 __all__ = [
     "SOLVERS",
@@ -248,6 +251,8 @@ def chain_from_inputs(elements) -> Chain:
         raise GraphError(f"ikHandle joint[] indices must run 0, 1, 2, … without gaps; got {indices}")
     def stack(name, core=1):
         vals = [_f(e[name]) for _, e in elements]
+        if all(v.ndim == core for v in vals):                 # rest data are usually constants
+            return np.array(vals)
         lead = np.broadcast_shapes(*(v.shape[: v.ndim - core] for v in vals))
         return np.stack([np.broadcast_to(v, lead + v.shape[v.ndim - core:]) for v in vals], axis=len(lead))
     orders = [_scalar_enum(e["jointRotateOrder"]) for _, e in elements]
@@ -348,21 +353,6 @@ def rotates_from_quats(chain: Chain, quats) -> np.ndarray:
     return np.stack([matrix_to_euler(m[..., k, :, :], chain.rotate_order[k]) for k in range(K)], axis=-2)
 
 
-def _split(v):
-    """Components ``(x, y, z)`` of ``v (..., 3)``: the solver computes on 1-D frame arrays
-    (numpy's inner loops over a last axis of 3 are several times slower)."""
-    v = _f(v)
-    return v[..., 0], v[..., 1], v[..., 2]
-
-
-def _join(x, y, z, lead=None) -> np.ndarray:
-    """``(..., 3)`` array of components (preallocated, no np.stack)."""
-    lead = np.broadcast_shapes(np.shape(x), np.shape(y), np.shape(z)) if lead is None else lead
-    out = np.empty(lead + (3,))
-    out[..., 0], out[..., 1], out[..., 2] = x, y, z
-    return out
-
-
 def _cross_c(a, b):
     return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
 
@@ -377,41 +367,59 @@ def _rows(m, v):
 
 
 class _ParentSpace:
-    """World → the start joint's parent space for ``pm (..., 4, 4)``, by the adjugate in
-    components (only two vectors per frame are needed, so the inverse matrix is never
-    assembled). Singular parents use :func:`autorig.math.affine_inverse` (its pseudo-inverse)."""
+    """World → the start joint's parent space for ``pm (..., 4, 4)``, on contiguous components:
+    points and directions through the adjugate over the determinant (only two vectors per frame
+    are needed, so the inverse matrix is never assembled), normals through ``pmᵀ``. Singular
+    parents (as inverse3: ``|det| <= 1e-12·(largest |entry|)³``) use
+    :func:`autorig.math.affine_inverse` (its pseudo-inverse)."""
 
     def __init__(self, pm):
-        a = [[pm[..., r, c] for c in range(3)] for r in range(3)]
-        c00 = a[1][1] * a[2][2] - a[1][2] * a[2][1]
-        c10 = a[1][2] * a[2][0] - a[1][0] * a[2][2]
-        c20 = a[1][0] * a[2][1] - a[1][1] * a[2][0]
-        det = a[0][0] * c00 + a[0][1] * c10 + a[0][2] * c20
-        # as inverse3: singular when |det| <= 1e-12·(largest |entry|)³
+        self.a = a = contiguous_components(pm)
+        (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = a
+        c00 = a11 * a22 - a12 * a21
+        c10 = a12 * a20 - a10 * a22
+        c20 = a10 * a21 - a11 * a20
+        det = a00 * c00 + a01 * c10 + a02 * c20
         self.pim = None
-        if np.any(np.abs(det) <= 1e-12 * max(float(np.max(np.abs(pm[..., :3, :3]))), _EPS) ** 3):
+        if _any_singular(pm, a, det):
             self.pim = affine_inverse(pm)
             return
-        r = 1.0 / det
-        self.inv = [[c00 * r, (a[0][2] * a[2][1] - a[0][1] * a[2][2]) * r, (a[0][1] * a[1][2] - a[0][2] * a[1][1]) * r],
-                    [c10 * r, (a[0][0] * a[2][2] - a[0][2] * a[2][0]) * r, (a[0][2] * a[1][0] - a[0][0] * a[1][2]) * r],
-                    [c20 * r, (a[0][1] * a[2][0] - a[0][0] * a[2][1]) * r, (a[0][0] * a[1][1] - a[0][1] * a[1][0]) * r]]
+        self.r = 1.0 / det
+        self.adj = ((c00, a02 * a21 - a01 * a22, a01 * a12 - a02 * a11),
+                    (c10, a00 * a22 - a02 * a20, a02 * a10 - a00 * a12),
+                    (c20, a01 * a20 - a00 * a21, a00 * a11 - a01 * a10))
         self.t = (pm[..., 0, 3], pm[..., 1, 3], pm[..., 2, 3])
 
-    def vector(self, v) -> np.ndarray:
-        """A world direction ``(..., 3)`` in the parent's space."""
+    def vector(self, v):
+        """A world direction (components) in the parent's space (components)."""
         if self.pim is not None:
-            return transform_vectors(self.pim, v)
-        vc = _split(v)
-        m = self.inv
-        return _join(*(m[r][0] * vc[0] + m[r][1] * vc[1] + m[r][2] * vc[2] for r in range(3)))
+            return vector_components(transform_vectors(self.pim, vector_from_components(v)))
+        r = self.r
+        return tuple((m[0] * v[0] + m[1] * v[1] + m[2] * v[2]) * r for m in self.adj)
 
-    def point(self, p) -> np.ndarray:
-        """A world point ``(..., 3)`` in the parent's space."""
+    def point(self, p):
+        """A world point (components) in the parent's space (components)."""
         if self.pim is not None:
-            return transform_points(self.pim, p)
-        pc = _split(p)
-        return self.vector(_join(pc[0] - self.t[0], pc[1] - self.t[1], pc[2] - self.t[2]))
+            return vector_components(transform_points(self.pim, vector_from_components(p)))
+        return self.vector(tuple(x - t for x, t in zip(p, self.t)))
+
+    def normal(self, v):
+        """A world plane normal (components) in the parent's space: ``pmᵀ v`` (the inverse
+        transpose of the point map keeps it ⟂ the mapped plane)."""
+        a = self.a
+        return tuple(a[0][c] * v[0] + a[1][c] * v[1] + a[2][c] * v[2] for c in range(3))
+
+
+def _any_singular(m, entries, det) -> bool:
+    """True when some upper 3×3 of ``m (..., 4, 4)`` (its ``entries``, determinants ``det``) is
+    singular: ``|det| <= 1e-12·s³`` with ``s`` the batch's largest |3×3 entry|. A contiguous
+    ``m``'s largest |entry| overall bounds ``s`` from above and costs two fast reductions; only
+    a batch failing that bound computes ``s`` itself."""
+    smallest = float(np.min(np.abs(det)))
+    if m.flags.c_contiguous and smallest > 1e-12 * max(float(m.max()), -float(m.min()), _EPS) ** 3:
+        return False
+    largest = max(max(float(np.max(e)), -float(np.min(e))) for row in entries for e in row)
+    return smallest <= 1e-12 * max(largest, _EPS) ** 3
 
 
 def _sum_of(pairs):
@@ -445,9 +453,7 @@ class _PlanarReference:
         bones = chain.count - 1
         ref_pos, ref_ori = reference_pose(chain)
         self.N = _bend_normal(ref_pos, ref_ori, bones)
-        direction = normalize(ref_pos[..., -1, :] - ref_pos[..., 0, :])
-        self.direction = np.where(np.any(direction != 0.0, axis=-1, keepdims=True), direction,
-                                  normalize(ref_pos[..., 1, :] - ref_pos[..., 0, :]))
+        self.direction = _reference_direction(ref_pos)
         self.lengths = chain.lengths()
         jo_t = [np.swapaxes(chain.jo(k), -1, -2) for k in range(bones)]
         ra_t = [np.swapaxes(chain.ra(k), -1, -2) for k in range(bones)]
@@ -461,6 +467,23 @@ class _PlanarReference:
             self.K1 = P[..., :, :2] @ Q[..., :2, :]
             self.K2 = P[..., :, 1:2] @ Q[..., 0:1, :] - P[..., :, 0:1] @ Q[..., 1:2, :]
             self.K3 = P[..., :, 2:3] @ Q[..., 2:3, :]
+
+    def with_lengths_of(self, chain: Chain) -> "_PlanarReference":
+        """This reference for ``chain``, whose bones point as this one's but whose lengths (and
+        start position) are animated: the same plane and factors, ``lengths (F, B)`` of ``chain``,
+        and ``direction`` per frame (it depends on the ratio of the lengths)."""
+        ref = copy.copy(self)
+        ref.lengths = chain.lengths()
+        ref.direction = _reference_direction(reference_pose(chain)[0])
+        return ref
+
+
+def _reference_direction(ref_pos) -> np.ndarray:
+    """Unit start → end of reference positions ``(..., J, 3)`` (the first bone's direction where
+    the chain folds back onto its start)."""
+    direction = normalize(ref_pos[..., -1, :] - ref_pos[..., 0, :])
+    return np.where(np.any(direction != 0.0, axis=-1, keepdims=True), direction,
+                    normalize(ref_pos[..., 1, :] - ref_pos[..., 0, :]))
 
 
 _REST_CACHE: dict = {}
@@ -487,10 +510,46 @@ def constant_rest(chain: Chain) -> bool:
 
 
 def _planar_reference(chain: Chain) -> _PlanarReference:
-    """:class:`_PlanarReference` of ``chain``, kept for constant rest data."""
-    if not constant_rest(chain):
+    """:class:`_PlanarReference` of ``chain``, kept for constant rest data, and for rest data whose
+    only animation is bone lengths (a stretch or soft-IK scale on the translates): the plane, the
+    frames and the joint factors depend on the bones' directions alone."""
+    if constant_rest(chain):
+        return cached_for_rest(chain, "planar", _PlanarReference)
+    shape, same_bones = _bone_direction_chain(chain)
+    if shape is None:
         return _PlanarReference(chain)
-    return cached_for_rest(chain, "planar", _PlanarReference)
+    ref = cached_for_rest(shape, "planar", _PlanarReference)
+    return ref if same_bones else ref.with_lengths_of(chain)
+
+
+# Bone directions that differ by less than this (unit-vector components) count as one direction:
+# rounding of a scaled translate (t·s normalized) moves them by a few 1e-16.
+_SAME_DIRECTION = 1e-14
+
+
+def _bone_direction_chain(chain: Chain) -> tuple[Chain | None, bool]:
+    """``(shape, same_bones)``: a constant chain whose bones point as ``chain``'s do in every frame
+    (or None), and whether they are also the same length in every frame.
+
+    Applies when only ``translate (F, J, 3)`` is animated and every bone (joints 1 … J−1) keeps its
+    direction (within ``_SAME_DIRECTION``) and stays zero or non-zero throughout; joint 0's
+    translate (the start position) does not enter the reference geometry and may move freely.
+    """
+    t = chain.translate
+    if t.ndim != 3 or not (chain.joint_orient.ndim == 2 and chain.rotate_axis.ndim == 2
+                           and chain.preferred.ndim == 2 and all(np.ndim(o) == 0 for o in chain.rotate_order)):
+        return None, False
+    bones = t[:, 1:, :]
+    first = bones[0]
+    same = bool(np.array_equal(bones, np.broadcast_to(first, bones.shape)))
+    if not same:
+        length = norm(bones)                                         # (F, B)
+        unit = bones / np.where(length > 0.0, length, 1.0)[..., None]
+        if float(np.max(np.abs(unit - unit[0]))) > _SAME_DIRECTION:
+            return None, False
+    shape_t = np.zeros((chain.count, 3))
+    shape_t[1:] = first
+    return Chain(shape_t, chain.joint_orient, chain.rotate_axis, chain.rotate_order, chain.preferred), same
 
 
 def _goal_direction(to_goal, ref_dir, carry):
@@ -506,7 +565,7 @@ def _goal_direction(to_goal, ref_dir, carry):
         if carry is not None and np.ndim(dist):
             carry["n"] = np.array([n[0][-1], n[1][-1], n[2][-1]])
         return dist, n
-    tg = _join(tx, ty, tz)
+    tg = vector_from_components(to_goal)
     n = np.where(good_n[..., None], tg / np.where(good_n, dist, 1.0)[..., None], 0.0)
     lead = np.broadcast_shapes(n.shape[:-1], ref_dir.shape[:-1])
     nb = np.broadcast_to(n, lead + (3,))
@@ -515,13 +574,13 @@ def _goal_direction(to_goal, ref_dir, carry):
     else:
         held, has = nb, np.asarray(False)
     n = np.where(np.broadcast_to(good_n, lead)[..., None], nb, np.where(np.asarray(has)[..., None], held, ref_dir))
-    return dist, _split(n)
+    return dist, vector_components(n)
 
 
 def _bend_direction(n, pole, twist, fallback, carry):
-    """:func:`plane_direction` on components ``n``; ``fallback()`` is called only if needed."""
+    """:func:`plane_direction` on components ``n`` and ``pole``; ``fallback()`` is called only if needed."""
     if pole is not None:
-        p = _split(pole)
+        p = pole
         pn = _dot_c(p, n)
         perp = tuple(p[i] - pn * n[i] for i in range(3))
         lp2 = _dot_c(perp, perp)
@@ -538,7 +597,8 @@ def _bend_direction(n, pole, twist, fallback, carry):
                 nu = _cross_c(n, u)
                 u = tuple(cs * u[i] + sn * nu[i] for i in range(3))
             return u
-    return _split(plane_direction(_join(*n), pole, twist, fallback(), carry))
+    pole = None if pole is None else vector_from_components(pole)
+    return vector_components(plane_direction(vector_from_components(n), pole, twist, fallback(), carry))
 
 
 def _planar_bones(chain: Chain) -> int:
@@ -563,17 +623,28 @@ def solve_planar_chain(chain: Chain, goal, *, pole=None, twist=None, plane_norma
     the elbow bend ``cos β``, ``sin β``, and each joint's rotation as the seven matrix
     entries its Euler angles need (see :class:`_PlanarReference`).
     """
+    comps = (lambda v: None if v is None else vector_components(v))
+    return _solve_planar(chain, vector_components(goal), pole=comps(pole), twist=twist,
+                         plane_normal=comps(plane_normal), stretch=stretch, carry=carry)
+
+
+def _solve_planar(chain: Chain, goal, *, pole=None, twist=None, plane_normal=None, stretch=None, carry=None,
+                  ref=None):
+    """:func:`solve_planar_chain` with ``goal``, ``pole`` and ``plane_normal`` as components (see
+    :func:`autorig.math.components.vector_components`); ``ref``: the chain's :class:`_PlanarReference`
+    when the caller has it."""
     bones = _planar_bones(chain)
-    ref = _planar_reference(chain)
-    g, A = _split(goal), _split(chain.translate[..., 0, :])
-    dist, n = _goal_direction((g[0] - A[0], g[1] - A[1], g[2] - A[2]), ref.direction, carry)
+    if ref is None:
+        ref = _planar_reference(chain)
+    A = vector_components(chain.translate[..., 0, :])
+    dist, n = _goal_direction(tuple(g - x for g, x in zip(goal, A)), ref.direction, carry)
     # bend direction u (⊥ n): pole, or the SC plane normal, or the preferred-angle plane
 
     def pref_u():                                             # only needed for degenerate poles
-        return cross(_join(*n), ref.N)
+        return cross(vector_from_components(n), ref.N)
 
     if plane_normal is not None:
-        pole = _join(*_cross_c(n, _split(plane_normal)))
+        pole = _cross_c(n, plane_normal)
         twist = None
     u = _bend_direction(n, pole, twist, pref_u, carry)
     scale = np.ones(())
@@ -695,21 +766,25 @@ class IkHandle(NodeType):
             root = None
             hm = _f(inp["handleMatrix"])
             space = None if identity else _ParentSpace(pm)
-            goal = hm[..., :3, 3] if identity else space.point(hm[..., :3, 3])
+            goal = vector_components(hm[..., :3, 3])
+            if space is not None:
+                goal = space.point(goal)
             if solver == 1:
                 pole = _f(inp["poleVector"])
-                pole = None if _is_zero_const(pole) else pole if identity else space.vector(pole)
-                rot, scale = solve_planar_chain(chain, goal, pole=pole, twist=_f(inp["twist"]),
-                                                stretch=stretch, carry=inp.carry)
+                pole = None if _is_zero_const(pole) else vector_components(pole)
+                if pole is not None and space is not None:
+                    pole = space.vector(pole)
+                rot, scale = _solve_planar(chain, goal, pole=pole, twist=_f(inp["twist"]), stretch=stretch,
+                                           carry=inp.carry)
             else:
                 _planar_bones(chain)
-                n_ref = _planar_reference(chain).N
+                ref = _planar_reference(chain)
                 rest = _f(inp["restStartJointParentMatrix"])
-                n_world = vector_from_components(orthonormal_apply(hm, _split(transform_vectors(orthonormalize(rest), n_ref))))
-                # into the parent's space as a normal: inverse-transpose keeps it ⟂ the plane
-                n_local = n_world if identity else transform_vectors(np.swapaxes(pm[..., :3, :3], -1, -2), n_world)
-                rot, scale = solve_planar_chain(chain, goal, plane_normal=n_local, stretch=stretch,
-                                                carry=inp.carry)
+                n_world = orthonormal_apply(hm, vector_components(transform_vectors(orthonormalize(rest), ref.N)))
+                # into the parent's space as a normal (see _ParentSpace.normal)
+                n_local = n_world if space is None else space.normal(n_world)
+                rot, scale = _solve_planar(chain, goal, plane_normal=n_local, stretch=stretch, carry=inp.carry,
+                                           ref=ref)
         out = {"outRotate": {k: rot[..., k, :] for k in range(chain.count - 1)}}
         # the stretch outputs are computed only if read (most rigs connect outRotate alone)
         stretched = []
