@@ -77,12 +77,27 @@ class _Node:
 _MISSING = object()  # "no stored value" (None is a valid stored value for data attributes)
 
 
+def _as_float(value):
+    return value.astype(np.float64) if isinstance(value, np.ndarray) and value.dtype != np.float64 else value
+
+
+#: destination attribute type -> conversion of a connected source value (as Maya converts on connections)
+_CONVERSIONS = {
+    "int": lambda value: np.rint(value).astype(np.int64),
+    "enum": lambda value: np.rint(value).astype(np.int64),
+    "bool": lambda value: np.asarray(value) != 0,
+    "double": _as_float,
+}
+
+
 class _Context:
     """Where values come from during one computation pass."""
 
-    __slots__ = ("overrides", "component_overrides", "override_nodes", "frame_slice", "values", "fallback", "carry")
+    __slots__ = ("overrides", "component_overrides", "override_nodes", "frame_slice", "values", "fallback", "carry",
+                 "plan")
 
-    def __init__(self, values, fallback=None, overrides=None, frame_slice=None, carry=None):
+    def __init__(self, values, fallback=None, overrides=None, frame_slice=None, carry=None, plan=None):
+        self.plan = plan  # the evaluate() schedule whose compiled input lookups tasks use (None: lazy pulls)
         self.values = values
         self.fallback = fallback
         self.overrides = overrides or {}
@@ -95,7 +110,13 @@ class _Context:
 
 @dataclass
 class _Plan:
-    """A cached schedule: tasks computed once (static or constant overrides) and per chunk."""
+    """A cached schedule: tasks computed once (static or constant overrides) and per chunk.
+
+    It also keeps, per node, how each input is found (``lookups``): which connection, override or
+    stored value, with which unit and type conversion. That is fixed while the plan holds (the
+    topology, the override plugs and which stored values are animated are its key), so runs per
+    chunk do no plug-name or connection work. Stored values are still read when a task runs.
+    """
 
     graph: "Graph"
     static: list[Task]
@@ -103,6 +124,17 @@ class _Plan:
     per_chunk: list[Task]
     consumers: dict[Task, int]
     animated: set[tuple[str, str]]  # (node, key) of animated stored values the plan reads
+    #: per per-chunk task: the per-chunk tasks it reads (their consumer counts drop when it has run)
+    releases: dict[Task, tuple[Task, ...]] = dataclasses.field(default_factory=dict)
+    #: the (node, key, component) plugs evaluate() overrides; (node, key) of whole-value overrides,
+    #: and of keys with an overridden component
+    override_keys: frozenset = frozenset()
+    whole_overrides: frozenset = frozenset()
+    component_overrides: frozenset = frozenset()
+    #: node name -> {attribute name or (multi name, index[, child]) -> ctx -> value}
+    lookups: dict[str, dict] = dataclasses.field(default_factory=dict)
+    #: (node, multi attribute) -> element indices that only overrides create
+    override_indices: dict[tuple[str, str], frozenset] = dataclasses.field(default_factory=dict)
 
     def animated_frames(self):
         for n, key in sorted(self.animated):
@@ -225,6 +257,7 @@ class Graph:
             raise GraphError(f"{plug}: {e}") from None
         node.dynamic[attr_name] = attr
         node._tables = None
+        self._plan_cache.clear()
 
     # ------------------------------------------------------------------ plugs
     def _node(self, name: str) -> _Node:
@@ -491,11 +524,27 @@ class Graph:
             self._cache[task] = self._run(task, ctx)
 
     def _run(self, task: Task, ctx: _Context) -> dict[str, Any]:
+        """Compute one task; under an evaluate() plan, its inputs are found through the plan's compiled lookups."""
         node_name, gi = task
         node = self._nodes[node_name]
         outs = node.info.groups[gi][0]
-        inp = Inputs(node_name, lambda name: self._resolve_name(node, name, ctx),
-                     lambda name: self._multi_values(node, name, ctx), ctx.carry.setdefault(task, {}))
+        plan = ctx.plan
+        if plan is None:
+            inp = Inputs(node_name, lambda name: self._resolve_name(node, name, ctx),
+                         lambda name: self._multi_values(node, name, ctx), ctx.carry.setdefault(task, {}))
+        else:
+            lookups = plan.lookups.get(node_name)
+            if lookups is None:
+                lookups = plan.lookups[node_name] = {}
+
+            def resolve(name):
+                lookup = lookups.get(name)
+                if lookup is None:
+                    lookup = lookups[name] = self._compile_input(node, name, plan)
+                return lookup(ctx)
+
+            inp = Inputs(node_name, resolve, lambda name: self._plan_multi_values(node, name, ctx, plan, lookups),
+                         ctx.carry.setdefault(task, {}))
         inp.wanted = outs
         try:
             result = node.impl.compute(inp)
@@ -535,6 +584,142 @@ class Graph:
                 value = self._key_value(node, f"{name}[{i}]", attr, ctx)
             result.append((i, value))
         return result
+
+    # ------------------------------------------------------------------ compiled lookups (per plan)
+    def _compile_input(self, node: _Node, name: str, plan: "_Plan"):
+        """``ctx -> value`` of input ``name`` (what :meth:`_resolve_name` returns), for ``plan``."""
+        attr = node.attr_tables()[0].get(name)
+        if attr is None or attr.multi or attr.type == "compound":
+            return lambda ctx: self._resolve_name(node, name, ctx)  # its errors, or a compound's dict
+        return self._compile_key(node, name, attr, plan)
+
+    def _plan_multi_values(self, node: _Node, name: str, ctx: _Context, plan: "_Plan", lookups: dict):
+        """:meth:`_multi_values` through the plan's compiled lookups (element indices are read when
+        run: ``set_attr`` may add one without changing the plan)."""
+        attr = node.attr_tables()[0][name]
+        extra = plan.override_indices.get((node.name, name))
+        if extra is None:
+            prefix = name + "["
+            extra = plan.override_indices[(node.name, name)] = frozenset(
+                int(k[len(prefix):k.index("]")]) for (n, k, _c) in plan.override_keys
+                if n == node.name and k.startswith(prefix))
+        indices = node.multi_indices.get(name, set())
+        if extra:
+            indices = indices | extra
+        children = attr.child_attrs if attr.type == "compound" else None
+        result = []
+        for i in sorted(indices):
+            if children is None:
+                lookup = lookups.get((name, i))
+                if lookup is None:
+                    lookup = lookups[(name, i)] = self._compile_key(node, f"{name}[{i}]", attr, plan)
+                result.append((i, lookup(ctx)))
+                continue
+            value = {}
+            for c in children:
+                lookup = lookups.get((name, i, c.name))
+                if lookup is None:
+                    lookup = lookups[(name, i, c.name)] = self._compile_key(node, f"{name}[{i}].{c.name}", c, plan)
+                value[c.name] = lookup(ctx)
+            result.append((i, value))
+        return result
+
+    def _compile_key(self, node: _Node, key: str, attr: Attr, plan: "_Plan", _seen: frozenset = frozenset()):
+        """``ctx -> _key_value(node, key, attr, ctx)`` with the connection, override and conversion
+        checks done once."""
+        name = node.name
+        if (name, key) in _seen:  # a loop of pass-through inputs: the general path reports it
+            return lambda ctx: self._key_value(node, key, attr, ctx)
+        seen = _seen | {(name, key)}
+        conns = self._in[name].get(key) or {}
+        whole = conns.get(None)
+        base = self._compile_connection(whole, plan, seen) if whole is not None else \
+            self._compile_stored(node, key, attr, plan)
+        parts = {c: self._compile_connection(conn, plan, seen) for c, conn in conns.items() if c is not None}
+        overridden = [c for c in range(len(attr.children)) if (name, key, c) in plan.override_keys] \
+            if (name, key) in plan.component_overrides else []
+        if not parts and not overridden:
+            return base
+
+        def assembled(ctx):  # connected or overridden components written into the whole value
+            value = base(ctx)
+            comps = {c: part(ctx) for c, part in parts.items()}
+            for c in overridden:
+                v = ctx.overrides.get((name, key, c))
+                if v is not None:
+                    comps[c] = v
+            if not comps:
+                return value
+            frames = np.broadcast_shapes(value.shape[:-1], *(np.shape(v) for v in comps.values()))
+            if len(comps) == value.shape[-1]:  # every component replaced: nothing of the base to copy
+                value = np.empty(frames + value.shape[-1:])
+            else:
+                value = np.array(np.broadcast_to(value, frames + value.shape[-1:]), dtype=np.float64)
+            for c, v in comps.items():
+                value[..., c] = v
+            return value
+
+        return assembled
+
+    def _compile_stored(self, node: _Node, key: str, attr: Attr, plan: "_Plan"):
+        """``ctx -> value`` of an unconnected key: its override, else its stored value (this chunk's
+        frames) or default. Stored values are read when run: ``set_attr`` keeps the plan."""
+        values, animated, default = node.values, node.animated, attr.default_value()
+
+        def stored(ctx):
+            value = values.get(key, _MISSING)
+            if value is _MISSING:
+                return default
+            if ctx.frame_slice is not None and key in animated:
+                return _frames_of_value(value, ctx.frame_slice)
+            return value
+
+        if (node.name, key) not in plan.whole_overrides:
+            return stored
+        override = (node.name, key, None)
+
+        def overridden(ctx):
+            value = ctx.overrides.get(override)
+            return stored(ctx) if value is None else value
+
+        return overridden
+
+    def _compile_connection(self, conn: Connection, plan: "_Plan", seen: frozenset):
+        """``ctx -> _source_value(conn, ctx)``: from an output (a task's result) or, through a
+        pass-through connection, from another node's input."""
+        s = conn.src
+        factor = conn.factor
+        convert = _CONVERSIONS.get(conn.dst.attr.type if conn.dst.comp is None else "double")
+        if s.output:
+            task = (s.node, self._nodes[s.node].info.group_of_output[s.top])
+            top, plain = s.top, s.index is None and s.child is None and s.comp is None
+            cache, output_value = self._cache, self._output_value
+
+            def read(ctx):
+                outputs = ctx.values.get(task)
+                if outputs is None:
+                    outputs = ctx.fallback(task) if ctx.fallback else cache[task]
+                value = outputs.get(top) if plain else None
+                if value is None or callable(value):  # a child, element, component, thunk or missing output
+                    value = output_value(s, outputs)
+                return value
+        else:
+            inner, comp = self._compile_key(self._nodes[s.node], s.key, s.attr, plan, seen), s.comp
+
+            def read(ctx):
+                value = inner(ctx)
+                return value if comp is None else value[..., comp]
+
+        if factor == 1.0 and convert is None:
+            return read
+
+        def converted(ctx):
+            value = read(ctx)
+            if factor != 1.0:
+                value = value * factor
+            return value if convert is None else convert(value)
+
+        return converted
 
     def _key_value(self, node: _Node, key: str, attr: Attr, ctx: _Context) -> Any:
         """Whole value stored under ``key``: override, connection, stored or default, with
@@ -589,14 +774,8 @@ class Graph:
             value = self._input_value(s, ctx)
         if conn.factor != 1.0:
             value = value * conn.factor
-        dtype = conn.dst.attr.type if conn.dst.comp is None else "double"
-        if dtype in ("int", "enum"):
-            value = np.rint(value).astype(np.int64)
-        elif dtype == "bool":
-            value = np.asarray(value) != 0
-        elif dtype == "double" and isinstance(value, np.ndarray) and value.dtype != np.float64:
-            value = value.astype(np.float64)
-        return value
+        convert = _CONVERSIONS.get(conn.dst.attr.type if conn.dst.comp is None else "double")
+        return value if convert is None else convert(value)
 
     def _output_value(self, ref: PlugRef, outputs: dict[str, Any]) -> Any:
         try:
@@ -640,7 +819,7 @@ class Graph:
         once, per_chunk = plan.once, plan.per_chunk
 
         const_ctx = _Context({}, fallback=self._cache.__getitem__,
-                             overrides={k: v for k, v in overrides.items() if k not in framed_overrides})
+                             overrides={k: v for k, v in overrides.items() if k not in framed_overrides}, plan=plan)
         for task in once:
             const_ctx.values[task] = self._run(task, const_ctx)
 
@@ -673,17 +852,17 @@ class Graph:
             chunk_overrides = dict(overrides)
             for key in framed_overrides:
                 chunk_overrides[key] = _frames_of_value(overrides[key], sl)
-            ctx = _Context({}, fallback=fallback, overrides=chunk_overrides, frame_slice=sl, carry=carry)
+            ctx = _Context({}, fallback=fallback, overrides=chunk_overrides, frame_slice=sl, carry=carry, plan=plan)
             remaining = dict(consumers)
+            releases = plan.releases
             for task in per_chunk:
                 ctx.values[task] = self._run(task, ctx)
                 for ref in wanted_by_task.get(task, ()):
                     self._store(buffers, ref, self._read(ref, ctx), sl, n, frames)
-                for dep in self._deps(task):
-                    if dep in remaining:
-                        remaining[dep] -= 1
-                        if remaining[dep] == 0:
-                            del ctx.values[dep]
+                for dep in releases[task]:
+                    remaining[dep] -= 1
+                    if remaining[dep] == 0:
+                        del ctx.values[dep]
                 if remaining[task] == 0:
                     del ctx.values[task]
             for ref in read_after:
@@ -757,12 +936,15 @@ class Graph:
         varying, animated = self._varying_tasks(order, overrides, framed_overrides)
         per_chunk = [t for t in order if varying.get(t) == "framed"]
         consumers = {t: 0 for t in per_chunk}
-        for task in per_chunk:
-            for dep in self._deps(task):
-                if dep in consumers:
-                    consumers[dep] += 1
+        releases = {t: tuple(dep for dep in self._deps(t) if dep in consumers) for t in per_chunk}
+        for deps in releases.values():
+            for dep in deps:
+                consumers[dep] += 1
         plan = _Plan(self, [t for t in order if t not in varying], [t for t in order if varying.get(t) == "constant"],
-                     per_chunk, consumers, animated)
+                     per_chunk, consumers, animated, releases,
+                     override_keys=frozenset(overrides),
+                     whole_overrides=frozenset((n, k) for n, k, c in overrides if c is None),
+                     component_overrides=frozenset((n, k) for n, k, c in overrides if c is not None))
         if len(self._plan_cache) > 64:
             self._plan_cache.clear()
         self._plan_cache[key] = plan

@@ -46,6 +46,11 @@ class PlugRef:
         return 0 if base is None else len(base)
 
     def __str__(self) -> str:
+        # kept once made: evaluate() names every requested plug several times per call
+        try:
+            return self.__dict__["_name"]
+        except KeyError:
+            pass
         name = self.key
         if self.comp is not None:
             comp_name = self.attr.children[self.comp]
@@ -53,7 +58,9 @@ class PlugRef:
                 name = comp_name
             else:
                 name = f"{name}.{comp_name}"
-        return f"{self.node}.{name}"
+        name = f"{self.node}.{name}"
+        object.__setattr__(self, "_name", name)  # not a field: equality and hashing ignore it
+        return name
 
 
 def split_plug(plug: str) -> tuple[str, list[tuple[str, int | None]]]:

@@ -29,6 +29,7 @@ __all__ = [
     "rigid_inverse",
     "affine_inverse",
     "inverse3",
+    "matrix_product",
     "transform_points",
     "transform_vectors",
     "look_at_frame",
@@ -439,6 +440,21 @@ def affine_inverse(m) -> np.ndarray:
     out[..., 3, 2] = 0.0
     out[..., 3, 3] = 1.0
     return out
+
+
+def matrix_product(a, b) -> np.ndarray:
+    """``a @ b`` of ``(4, 4)`` or ``(..., 4, 4)`` matrices, one BLAS product when one side is a constant.
+
+    Batched 4×4 products cost about 30 ns per matrix in numpy; against a constant (no frame axis)
+    they are one small BLAS product instead: ``a @ B`` row by row is ``a.reshape(-1, 4) @ B``, and
+    ``vec(A @ b) = vec(b) · kron(Aᵀ, I)`` on the row-major flattened ``b``.
+    """
+    a, b = _f(a), _f(b)
+    if a.ndim > 2 and b.ndim == 2:
+        return (a.reshape(-1, 4) @ b).reshape(a.shape)
+    if a.ndim == 2 and b.ndim > 2:
+        return (b.reshape(-1, 16) @ np.kron(a.T, np.eye(4))).reshape(b.shape)
+    return a @ b
 
 
 def transform_points(m, p) -> np.ndarray:

@@ -289,3 +289,85 @@ def test_animated_geometry_frame_count_must_match_other_inputs():
     g.set_attr("k.target[0].targetV", np.full(50, 0.6))
     with pytest.raises(GraphError, match="frames"):
         g.evaluate(["k.constraintTranslate"])
+
+
+# ---------------------------------------------------------------- evaluate()'s compiled input lookups
+
+def _lookup_network():
+    """Every way an input is found: a whole connection, component connections into a stored value,
+    a pass-through input (joint.inverseScale from parent.scale), an angle → double unit conversion,
+    a double → enum conversion, multi elements (stored, connected) and a compound multi."""
+    g = Graph()
+    g.create_node("joint", "a")
+    g.create_node("joint", "b")
+    g.parent("b", "a")
+    g.create_node("multiplyDivide", "md")
+    g.create_node("plusMinusAverage", "pma")
+    g.create_node("condition", "cond")
+    g.create_node("transform", "c")
+    g.set_attr("a.scale", (2.0, 1.0, 0.5))
+    g.set_attr("b.translate", (1.0, 2.0, 3.0))
+    g.set_attr("md.input2", (10.0, 20.0, 30.0))
+    g.connect("a.rotateZ", "md.input1X")                   # angle -> double: degrees
+    g.connect("b.translateY", "md.input1Z")                # a pass-through component
+    g.set_attr("pma.input1D[0]", 1.0)
+    g.connect("md.outputX", "pma.input1D[3]")
+    g.set_attr("pma.input3D[1]", (1.0, 2.0, 3.0))
+    g.connect("md.outputZ", "pma.input3D[2].input3Dy")     # a compound multi child component
+    g.set_attr("cond.firstTerm", 3.6)
+    g.connect("cond.firstTerm", "cond.operation")          # double -> enum: rounded (4, lessThan; truncated, 3 would be greaterOrEqual)
+    g.connect("pma.output1D", "cond.secondTerm")
+    g.connect("pma.output3D", "c.translate")
+    g.connect("md.output", "c.rotate")                     # double3 -> angle: radians
+    g.set_attr("c.scaleY", 3.0)
+    g.create_node("transform", "d")                        # every component connected
+    g.connect("c.worldMatrix", "d.parentMatrix")
+    for axis, source in zip("XYZ", ("md.outputY", "md.outputZ", "md.outputX")):
+        g.connect(source, f"d.scale{axis}")
+    return g
+
+
+_LOOKUP_PLUGS = ["b.worldMatrix", "md.output", "pma.output1D", "pma.output3D", "cond.outColor", "c.worldMatrix",
+                 "d.worldMatrix"]
+
+
+def test_compiled_lookups_equal_lazy_pulls_frame_by_frame():
+    rng = np.random.default_rng(5)
+    rz, ax = rng.uniform(-90, 90, 7), rng.uniform(0.5, 2.0, 7)
+    inputs = {"a.rotateZ": rz, "a.scaleX": ax, "pma.input1D[6]": np.linspace(0, 1, 7),  # override-only element
+              "c.translateX": rng.normal(size=7)}                        # an overridden component
+    g = _lookup_network()
+    g.disconnect("pma.output3D", "c.translate")
+    g.connect("pma.output3Dy", "c.translateY")               # component connection beside a component override
+    out = g.evaluate(_LOOKUP_PLUGS, inputs=inputs, chunk_size=3)
+    for f in range(7):
+        single = _lookup_network()
+        single.disconnect("pma.output3D", "c.translate")
+        single.connect("pma.output3Dy", "c.translateY")
+        for plug, value in inputs.items():
+            single.set_attr(plug, value[f])
+        for plug in _LOOKUP_PLUGS:
+            np.testing.assert_allclose(out[plug][f], single.get_attr(plug), rtol=1e-12, atol=1e-12)
+    # hand values of frame 0: md.outputX = rotateZ (degrees) · 10; b sees a's scale through inverseScale
+    np.testing.assert_allclose(out["md.output"][0], [rz[0] * 10.0, 0.0, 2.0 * 30.0], atol=1e-12)
+    # b's origin is a's world (Rz · diag(scale)) applied to b.translate
+    np.testing.assert_allclose(out["b.worldMatrix"][0][:3, 3],
+                               _rotz(rz[0]) @ (np.array([ax[0], 1.0, 0.5]) * [1.0, 2.0, 3.0]), atol=1e-12)
+
+
+def _rotz(deg):
+    c, s = np.cos(np.deg2rad(deg)), np.sin(np.deg2rad(deg))
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def test_compiled_lookups_see_set_attr_between_evaluations():
+    """A cached plan keeps its lookups, but stored values and new multi elements are read when run."""
+    g = _lookup_network()
+    rz = np.array([0.0, 30.0, 60.0])
+    first = g.evaluate(["pma.output1D", "md.output"], inputs={"a.rotateZ": rz})
+    g.set_attr("md.input2X", 2.0)                          # a constant stored value changes
+    g.set_attr("pma.input1D[9]", 100.0)                    # a new element of a multi
+    second = g.evaluate(["pma.output1D", "md.output"], inputs={"a.rotateZ": rz})
+    np.testing.assert_allclose(first["md.output"][:, 0], rz * 10.0, atol=1e-12)
+    np.testing.assert_allclose(second["md.output"][:, 0], rz * 2.0, atol=1e-12)
+    np.testing.assert_allclose(second["pma.output1D"], 1.0 + rz * 2.0 + 100.0, atol=1e-12)

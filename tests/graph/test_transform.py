@@ -203,3 +203,113 @@ def test_animated_transform_with_pivots_shear_and_rotate_axis_matches_maya_produ
     for f, r in enumerate(frames):
         np.testing.assert_allclose(out[f], maya_transform_row(t, r, s, sh, "yzx", ra, rp, rpt, sp, spt).T,
                                    atol=1e-12)
+
+
+# --- every constant/animated combination of a joint's and a transform's inputs, world matrix included ----------
+
+_JOINT_INPUTS = ("translate", "rotate", "scale", "jointOrient", "rotateAxis", "parentScale", "parentMatrix")
+
+
+def _random_affine(rng):
+    m = np.eye(4)
+    m[:3, :3] = rng.normal(size=(3, 3))
+    m[:3, 3] = rng.normal(size=3)
+    return m
+
+
+@pytest.mark.parametrize("seed", range(24))
+def test_joint_world_matrix_for_any_mix_of_animated_inputs(seed):
+    """The joint's fast paths (constant factors folded, diagonal scalings, a constant parent folded into
+    the local) against Maya's row product per frame: random rotate orders, non-uniform scales, segment
+    scale compensation on and off, a general (sheared) parent matrix."""
+    rng = np.random.default_rng(100 + seed)
+    frames = 5
+    animated = {name for name in _JOINT_INPUTS if rng.random() < 0.5}
+    order = ORDERS[seed % 6]
+    ssc = bool(seed % 4 != 3)
+
+    def value(name, make):
+        return np.stack([make() for _ in range(frames)]) if name in animated else make()
+
+    t = value("translate", lambda: rng.normal(size=3))
+    r = value("rotate", lambda: rng.uniform(-180, 180, 3))
+    s = value("scale", lambda: rng.uniform(0.5, 2.0, 3))
+    jo = value("jointOrient", lambda: rng.uniform(-90, 90, 3) if seed % 3 else np.zeros(3))
+    ra = value("rotateAxis", lambda: rng.uniform(-40, 40, 3) if seed % 5 else np.zeros(3))
+    ps = value("parentScale", lambda: rng.uniform(0.5, 2.0, 3) if seed % 2 else np.ones(3))
+    pm = value("parentMatrix", lambda: _random_affine(rng))
+    g = _joint_graph()
+    g.set_attr("child.rotateOrder", order)
+    g.set_attr("child.segmentScaleCompensate", ssc)
+    # the parent joint's world matrix is its parentMatrix @ diag(ps): give it pm @ diag(1/ps)
+    holder = pm @ _diag4(1.0 / ps)
+    inputs = {}
+    for plug, name, v in (("child.translate", "translate", t), ("child.rotate", "rotate", r),
+                          ("child.scale", "scale", s), ("child.jointOrient", "jointOrient", jo),
+                          ("child.rotateAxis", "rotateAxis", ra), ("parent.scale", "parentScale", ps),
+                          ("parent.parentMatrix", "parentMatrix", holder)):
+        if name in animated or (name == "parentMatrix" and "parentScale" in animated):
+            inputs[plug] = v
+        else:
+            g.set_attr(plug, v)
+    out = g.evaluate(["child.worldMatrix", "child.matrix"], inputs=inputs)
+    at = {}
+    for f in range(frames):
+        for key, name, v in (("t", "translate", t), ("r", "rotate", r), ("s", "scale", s), ("jo", "jointOrient", jo),
+                             ("ra", "rotateAxis", ra), ("ps", "parentScale", ps), ("pm", "parentMatrix", pm)):
+            at[key] = v[f] if name in animated else v
+        compensation = row_s(1.0 / at["ps"]) if ssc else np.eye(4)
+        local = (row_s(at["s"]) @ row_euler(at["ra"], "xyz") @ row_euler(at["r"], order)
+                 @ row_euler(at["jo"], "xyz") @ compensation @ row_t(at["t"])).T
+        np.testing.assert_allclose(np.broadcast_to(out["child.matrix"], (frames, 4, 4))[f], local, atol=1e-12)
+        np.testing.assert_allclose(np.broadcast_to(out["child.worldMatrix"], (frames, 4, 4))[f], at["pm"] @ local,
+                                   atol=1e-11)
+
+
+def _diag4(s):
+    s = np.asarray(s)
+    out = np.zeros(s.shape[:-1] + (4, 4))
+    out[..., 0, 0], out[..., 1, 1], out[..., 2, 2], out[..., 3, 3] = s[..., 0], s[..., 1], s[..., 2], 1.0
+    return out
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_transform_world_matrix_for_any_mix_of_animated_inputs(seed):
+    """A transform's world matrix (rotate axis, shear, non-uniform scale, pivots sometimes) under a
+    constant or animated parent, against Maya's row product per frame."""
+    rng = np.random.default_rng(200 + seed)
+    frames = 4
+    names = ("translate", "rotate", "scale", "parentMatrix")
+    animated = {n for n in names if rng.random() < 0.5}
+    order = ORDERS[seed % 6]
+    pivots = seed % 3 == 0
+
+    def value(name, make):
+        return np.stack([make() for _ in range(frames)]) if name in animated else make()
+
+    t = value("translate", lambda: rng.normal(size=3))
+    r = value("rotate", lambda: rng.uniform(-180, 180, 3))
+    s = value("scale", lambda: rng.uniform(0.5, 2.0, 3))
+    pm = value("parentMatrix", lambda: _random_affine(rng))
+    ra = rng.uniform(-40, 40, 3) if seed % 2 else np.zeros(3)
+    sh = rng.uniform(-0.3, 0.3, 3) if seed % 4 == 1 else np.zeros(3)
+    rp, rpt, sp, spt = (rng.normal(size=3) if pivots else np.zeros(3) for _ in range(4))
+    g = Graph()
+    g.create_node("transform", "x")
+    g.set_attr("x.rotateOrder", order)
+    for name, v in (("rotateAxis", ra), ("shear", sh), ("rotatePivot", rp), ("rotatePivotTranslate", rpt),
+                    ("scalePivot", sp), ("scalePivotTranslate", spt)):
+        g.set_attr(f"x.{name}", v)
+    inputs = {}
+    for plug, v in (("x.translate", t), ("x.rotate", r), ("x.scale", s), ("x.parentMatrix", pm)):
+        if plug.split(".")[1] in animated:
+            inputs[plug] = v
+        else:
+            g.set_attr(plug, v)
+    out = g.evaluate(["x.worldMatrix"], inputs=inputs)["x.worldMatrix"]
+    for f in range(frames):
+        pick = lambda name, v: v[f] if name in animated else v  # noqa: E731
+        local = maya_transform_row(pick("translate", t), pick("rotate", r), pick("scale", s), sh, order, ra,
+                                   rp, rpt, sp, spt).T
+        np.testing.assert_allclose(np.broadcast_to(out, (frames, 4, 4))[f], pick("parentMatrix", pm) @ local,
+                                   atol=1e-11)

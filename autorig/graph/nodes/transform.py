@@ -20,7 +20,7 @@ from __future__ import annotations
 import numpy as np
 
 from autorig.graph.node import Attr, NodeType, register_node
-from autorig.math import affine_inverse, euler_to_matrix, shear_matrix3, ROTATION_ORDERS
+from autorig.math import affine_inverse, euler_to_matrix, matrix_product, shear_matrix3, ROTATION_ORDERS
 
 _ORDER = tuple(ROTATION_ORDERS)
 
@@ -56,40 +56,109 @@ def _affine(linear: np.ndarray, translation: np.ndarray) -> np.ndarray:
 
 # Where the 9 entries of a row-major 3×3 sit in a row-major flattened 4×4.
 _LINEAR_SLOTS = np.array([0, 1, 2, 4, 5, 6, 8, 9, 10])
+_BOTTOM_ROW = (0.0, 0.0, 0.0, 1.0)
 
 
-def _local_from_rotation(rotation, left, right, translation) -> np.ndarray:
-    """``[left @ rotation @ right, translation; 0 0 0 1]`` → (…,4,4): the local matrix of a DAG node.
+def _compose_local(rotation, translation, *, left=None, right=None, row_scale=None, col_scale=None,
+                   parent=None) -> np.ndarray:
+    """``parent @ [diag(row_scale) @ left @ rotation @ right @ diag(col_scale), translation; 0 0 0 1]`` → (…,4,4).
 
-    ``rotation`` (…,3,3) is the node's Euler rotation; ``left``/``right`` (3,3) or (…,3,3) are the
-    products of the factors outside and inside it (None for identity: zero jointOrient or rotateAxis,
-    unit scale are the rule); ``translation`` (…,3).
+    The local matrix of a DAG node, and its world matrix when ``parent`` is given. ``rotation``
+    (…,3,3) is the node's Euler rotation; ``left``/``right`` (3,3)/(…,3,3) are the factors outside and
+    inside it; ``row_scale``/``col_scale`` (3,)/(…,3) are diagonal factors (a joint's inverse parent
+    scale and its scale); ``translation`` (…,3); ``parent`` (4,4)/(…,4,4) or None. None is the
+    identity: zero jointOrient or rotateAxis, unit scale and no parent are the rule.
 
     An animated rotation between constant factors is the bake's common case. There the whole linear
     map ``R ↦ left @ R @ right`` is one constant (9, 16) matrix ``K`` on the flattened entries
     (``vec(A R B) = vec(R) · kron(Aᵀ, B)`` for row-major ``vec``), placed straight into the 4×4
-    layout: one small BLAS product writes every frame's matrix, instead of several batched 3×3
-    products and copies.
+    layout: one small BLAS product writes every frame's matrix. Diagonal factors are then one
+    elementwise product (rows times columns), never a batched 3×3 product; a constant affine parent
+    goes into ``left`` and the translation, so the world matrix costs no product of its own; an
+    animated one takes :func:`_world_by_rotation`.
     """
+    if parent is not None and parent.ndim == 2 and (row_scale is None or row_scale.ndim == 1) and _is_affine(parent):
+        p3 = parent[:3, :3]
+        if row_scale is not None:
+            p3 = p3 * row_scale            # P @ diag(row_scale): scaled columns
+            row_scale = None
+        left = p3 if left is None else p3 @ left
+        translation = translation @ parent[:3, :3].T + parent[:3, 3]
+        parent = None
     constant_factors = all(f is None or f.ndim == 2 for f in (left, right))
+    if (parent is not None and parent.ndim > 2 and rotation.ndim > 2 and translation.ndim == 1 and constant_factors
+            and (row_scale is None or row_scale.ndim == 1) and parent.shape[:-2] == rotation.shape[:-2]):
+        return _world_by_rotation(parent, rotation, translation, left, right, row_scale, col_scale)
     if rotation.ndim > 2 and constant_factors:
         lead = np.broadcast_shapes(rotation.shape[:-2], translation.shape[:-1])
+        out = np.empty(lead + (4, 4))
         a = np.eye(3) if left is None else left
         b = np.eye(3) if right is None else right
         k = np.zeros((9, 16))
         k[:, _LINEAR_SLOTS] = (a.T[:, None, :, None] * b[None, :, None, :]).reshape(9, 9)
         rot = np.broadcast_to(rotation, lead + (3, 3)).reshape(-1, 9)
-        out = np.empty(lead + (4, 4))
         np.matmul(rot, k, out=out.reshape(-1, 16))  # bottom row and translation column come out 0
         out[..., :3, 3] = translation
         out[..., 3, 3] = 1.0
-        return out
-    linear = rotation
+        out = _scale_linear(out, row_scale, col_scale)
+    else:
+        linear = rotation
+        if right is not None:
+            linear = linear @ right
+        if left is not None:
+            linear = left @ linear
+        out = _scale_linear(_affine(linear, translation), row_scale, col_scale)
+    return out if parent is None else matrix_product(parent, out)
+
+
+def _world_by_rotation(parent, rotation, translation, left, right, row_scale, col_scale) -> np.ndarray:
+    """:func:`_compose_local` of an animated ``parent`` (F,4,4) and ``rotation`` (F,3,3) with a constant
+    ``translation`` (3,), constant ``left``/``right``/``row_scale`` and any ``col_scale``.
+
+    ``parent @ [D·A·R·B·S, t] = (parent @ C) @ [R·B·S, 0]`` with the constant ``C = [D·A, t; 0 0 0 1]``:
+    one BLAS product and one batched (4×3)(3×3) product per frame, instead of a local (F,4,4) built
+    first and then a batched 4×4 product. Exact for any parent (its bottom row included).
+    """
+    c = np.eye(4)
+    a = np.eye(3) if left is None else left
+    c[:3, :3] = a if row_scale is None else row_scale[:, None] * a
+    c[:3, 3] = translation
+    placed = matrix_product(parent, c)
+    inner = rotation
+    if col_scale is not None and col_scale.ndim == 1:
+        right = np.diag(col_scale) if right is None else right * col_scale  # B @ diag(s): scaled columns
+        col_scale = None
     if right is not None:
-        linear = linear @ right
-    if left is not None:
-        linear = left @ linear
-    return _affine(linear, translation)
+        inner = (rotation.reshape(-1, 3) @ right).reshape(rotation.shape)
+    out = np.empty(placed.shape)
+    np.matmul(placed[..., :, :3], inner, out=out[..., :, :3])
+    out[..., :, 3] = placed[..., :, 3]
+    if col_scale is not None:
+        out[..., :, :3] *= col_scale[..., None, :]
+    return out
+
+
+def _scale_linear(m: np.ndarray, row_scale, col_scale) -> np.ndarray:
+    """``m`` (…,4,4) with ``m[:3, :3] ← diag(row_scale) @ m[:3, :3] @ diag(col_scale)`` (None: no
+    scaling), in place unless the scales have frames that ``m`` lacks."""
+    if row_scale is None and col_scale is None:
+        return m
+    if row_scale is None:
+        factor = col_scale[..., None, :]
+    elif col_scale is None:
+        factor = row_scale[..., :, None]
+    else:
+        factor = row_scale[..., :, None] * col_scale[..., None, :]
+    lead = factor.shape[:-2]
+    if len(lead) > m.ndim - 2:
+        m = np.array(np.broadcast_to(m, lead + (4, 4)))
+    m[..., :3, :3] *= factor
+    return m
+
+
+def _is_affine(m: np.ndarray) -> bool:
+    """Whether a constant (4,4) matrix has the affine bottom row (0, 0, 0, 1)."""
+    return tuple(m[3].tolist()) == _BOTTOM_ROW
 
 
 def _euler_factor(angles) -> np.ndarray | None:
@@ -99,27 +168,9 @@ def _euler_factor(angles) -> np.ndarray | None:
     return euler_to_matrix(angles, "xyz")
 
 
-def _scale_columns(m, s):
-    """``m @ diag(s)`` for ``m`` (3,3)/(…,3,3) or None (identity) and a scale ``s`` (…,3); ``m`` itself if ``s`` is unit."""
-    if not _differs(s, 1.0):
-        return m
-    if m is None:
-        return s[..., None, :] * np.eye(3)
-    return m * s[..., None, :]
-
-
-def _product(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """``a @ b`` of (4,4)/(…,4,4) matrices, fast when one side is a constant (no frame axis).
-
-    Batched 4×4 products run about 30 ns per matrix in numpy; against a constant they are one small
-    BLAS product instead: ``(a @ B)`` row by row is ``a.reshape(-1, 4) @ B``, and
-    ``vec(A @ b) = vec(b) · kron(Aᵀ, I)`` on the row-major flattened ``b``.
-    """
-    if a.ndim > 2 and b.ndim == 2:
-        return (a.reshape(-1, 4) @ b).reshape(a.shape)
-    if a.ndim == 2 and b.ndim > 2:
-        return (b.reshape(-1, 16) @ np.kron(a.T, np.eye(4))).reshape(b.shape)
-    return a @ b
+def _unless_unit(s: np.ndarray) -> np.ndarray | None:
+    """A scale (3,)/(…,3), or None when every element is 1 (no scaling)."""
+    return s if _differs(s, 1.0) else None
 
 
 def _differs(v: np.ndarray, value: float) -> bool:
@@ -133,7 +184,8 @@ def _differs(v: np.ndarray, value: float) -> bool:
 class _DagNode(NodeType):
     """Shared output logic of transforms and joints: world, inverse and parent-inverse matrices."""
 
-    def local_matrix(self, inp) -> np.ndarray:  # pragma: no cover - abstract
+    def local_matrix(self, inp, parent: np.ndarray | None = None) -> np.ndarray:  # pragma: no cover - abstract
+        """The local matrix (…,4,4), or ``parent @ local`` for a ``parent`` (4,4)/(…,4,4)."""
         raise NotImplementedError
 
     def compute(self, inp):
@@ -144,14 +196,21 @@ class _DagNode(NodeType):
             parent = inp["parentMatrix"]
             out["parentInverseMatrix"] = lambda: affine_inverse(parent)
         if wanted & {"matrix", "inverseMatrix", "worldMatrix", "worldInverseMatrix"}:
-            local = self.local_matrix(inp)
-            out["matrix"] = local
-            out["inverseMatrix"] = lambda: affine_inverse(local)
-            if wanted & {"worldMatrix", "worldInverseMatrix"}:
-                inherits = inp["inheritsTransform"]
-                world = _product(inp["parentMatrix"], local)
-                if not inherits.all():
-                    world = np.where(np.asarray(inherits)[..., None, None], world, local)
+            world_wanted = wanted & {"worldMatrix", "worldInverseMatrix"}
+            parent = inp["parentMatrix"] if world_wanted else None
+            inherits = inp["inheritsTransform"] if world_wanted else None
+            if world_wanted and not wanted & {"matrix", "inverseMatrix"} and inherits.all():
+                # the parent goes into the composition (no separate product of the local by it)
+                world = self.local_matrix(inp, parent=parent)
+            else:
+                local = self.local_matrix(inp)
+                out["matrix"] = local
+                out["inverseMatrix"] = lambda: affine_inverse(local)
+                if world_wanted:
+                    world = matrix_product(parent, local)
+                    if not inherits.all():
+                        world = np.where(np.asarray(inherits)[..., None, None], world, local)
+            if world_wanted:
                 out["worldMatrix"] = world
                 out["worldInverseMatrix"] = lambda: affine_inverse(world)
         return out
@@ -181,23 +240,24 @@ class Transform(_DagNode):
         "worldInverseMatrix": _TRANSFORM_LOCAL + ("parentMatrix", "inheritsTransform"),
     }
 
-    def local_matrix(self, inp) -> np.ndarray:
-        # Linear part R @ RA @ SH @ S: the Euler rotation between the identity and RA @ SH @ S.
+    def local_matrix(self, inp, parent=None) -> np.ndarray:
+        # Linear part R @ RA @ SH @ S: the Euler rotation between the identity and RA @ SH, then scaled columns.
         rotation = euler_to_matrix(inp["rotate"], inp["rotateOrder"])
         axis = _euler_factor(inp["rotateAxis"])
         shear = inp["shear"]
         stretch = shear_matrix3(shear) if _differs(shear, 0.0) else None
-        stretch = _scale_columns(stretch, inp["scale"])
         inner = axis if stretch is None else stretch if axis is None else axis @ stretch
+        scale = _unless_unit(inp["scale"])
         translation = inp["translate"]
         # p' = L3·S3·(p − sp) + L3·(sp + st − rp) + rp + rt + t   (pivots are translations)
         sp, st, rp, rt = inp["scalePivot"], inp["scalePivotTranslate"], inp["rotatePivot"], inp["rotatePivotTranslate"]
         if _differs(sp, 0.0) or _differs(st, 0.0) or _differs(rp, 0.0) or _differs(rt, 0.0):
             rot_axis = rotation if axis is None else rotation @ axis
             linear = rotation if inner is None else rotation @ inner
-            translation = (translation + rp + rt - (linear @ sp[..., None])[..., 0]
+            scaled_sp = sp if scale is None else sp * scale
+            translation = (translation + rp + rt - (linear @ scaled_sp[..., None])[..., 0]
                            + (rot_axis @ (sp + st - rp)[..., None])[..., 0])
-        return _local_from_rotation(rotation, None, inner, translation)
+        return _compose_local(rotation, translation, right=inner, col_scale=scale, parent=parent)
 
 
 _JOINT_LOCAL = ("translate", "rotate", "scale", "rotateOrder", "rotateAxis", "jointOrient",
@@ -224,18 +284,18 @@ class Joint(_DagNode):
         "worldInverseMatrix": _JOINT_LOCAL + ("parentMatrix", "inheritsTransform"),
     }
 
-    def local_matrix(self, inp) -> np.ndarray:
-        # Linear part IS @ JO @ R @ RA @ S: the Euler rotation between IS @ JO and RA @ S.
+    def local_matrix(self, inp, parent=None) -> np.ndarray:
+        # Linear part IS @ JO @ R @ RA @ S: the Euler rotation between JO and RA, then scaled rows (IS) and columns (S).
         rotation = euler_to_matrix(inp["rotate"], inp["rotateOrder"])
-        inner = _scale_columns(_euler_factor(inp["rotateAxis"]), inp["scale"])
-        outer = _euler_factor(inp["jointOrient"])
         ssc = inp["segmentScaleCompensate"]
         inverse_scale = inp["inverseScale"]
+        compensation = None
         if ssc.any() and _differs(inverse_scale, 1.0):
             safe = np.where(np.abs(inverse_scale) > 1e-12, inverse_scale, 1.0)
             compensation = np.where(ssc[..., None], 1.0 / safe, 1.0)  # IS, a diagonal (…,3)
-            outer = compensation[..., :, None] * (np.eye(3) if outer is None else outer)
-        return _local_from_rotation(rotation, outer, inner, inp["translate"])
+        return _compose_local(rotation, inp["translate"], left=_euler_factor(inp["jointOrient"]),
+                              right=_euler_factor(inp["rotateAxis"]), row_scale=compensation,
+                              col_scale=_unless_unit(inp["scale"]), parent=parent)
 
 
 @register_node

@@ -18,7 +18,9 @@ from autorig.math import (
     compose,
     decompose,
     euler_to_matrix,
+    matrix_product,
     matrix_to_euler,
+    orthonormalize,
     quat_from_axis_angle,
     quat_from_matrix,
     quat_to_matrix,
@@ -32,8 +34,9 @@ def _rgb(name: str, **kw) -> Attr:
 
 
 def _finite(x: np.ndarray) -> np.ndarray:
-    """Replace non-finite results by 0 (documented policy of this module)."""
-    return np.where(np.isfinite(x), x, 0.0)
+    """Replace non-finite results by 0 (documented policy of this module); ``x`` itself when all are finite."""
+    finite = np.isfinite(x)
+    return np.asarray(x) if finite.all() else np.where(finite, x, 0.0)
 
 
 @register_node
@@ -68,11 +71,14 @@ class MultiplyDivide(NodeType):
     def compute(self, inp):
         a, b, op = inp["input1"], inp["input2"], np.asarray(inp["operation"])
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-            if op.ndim == 0:  # the usual case: one operation for every frame
-                out = (a + 0.0 * b, a * b, a / b, np.power(a, b))[int(op)]
+            if op.ndim == 0:  # the usual case: one operation for every frame, the only one computed
+                out = self._OPERATIONS[int(op)](a, b)
             else:
-                out = np.choose(op[..., None], np.broadcast_arrays(a + 0.0 * b, a * b, a / b, np.power(a, b)))
+                out = np.choose(op[..., None], np.broadcast_arrays(*(f(a, b) for f in self._OPERATIONS)))
         return {"output": _finite(out)}
+
+    #: noOperation (``input1``, broadcast against ``input2``), multiply, divide, power
+    _OPERATIONS = (lambda a, b: a + 0.0 * b, np.multiply, np.divide, np.power)
 
 
 @register_node
@@ -250,14 +256,41 @@ class DecomposeMatrix(NodeType):
     )
 
     def compute(self, inp):
-        d = decompose(inp["inputMatrix"])
+        # A rig reads one or two of these outputs (a position, a rotation): each is a thunk, computed
+        # only if read; the decomposition behind them is shared.
+        parts = _Decomposition(inp["inputMatrix"])
+        order = inp["inputRotateOrder"]
         return {
-            "outputTranslate": d.translate,
-            "outputRotate": matrix_to_euler(d.rotation, inp["inputRotateOrder"]),
-            "outputScale": d.scale,
-            "outputShear": d.shear,
-            "outputQuat": quat_from_matrix(d.rotation),
+            "outputTranslate": parts.translate,
+            "outputRotate": lambda: matrix_to_euler(parts.rotation(), order),
+            "outputScale": lambda: parts.full().scale,
+            "outputShear": lambda: parts.full().shear,
+            "outputQuat": lambda: quat_from_matrix(parts.rotation()),
         }
+
+
+class _Decomposition:
+    """:func:`autorig.math.decompose` of one matrix ``(…,4,4)``, each part computed on first use
+    (the rotation alone is the cheaper :func:`autorig.math.orthonormalize`, the same Gram–Schmidt)."""
+
+    def __init__(self, m: np.ndarray):
+        self.m = m
+        self._full = None
+        self._rotation = None
+
+    def translate(self) -> np.ndarray:
+        return self.m[..., :3, 3].copy()
+
+    def full(self):
+        if self._full is None:
+            self._full = decompose(self.m)
+            self._rotation = self._full.rotation
+        return self._full
+
+    def rotation(self) -> np.ndarray:
+        if self._rotation is None:
+            self._rotation = orthonormalize(self.m)
+        return self._rotation
 
 
 @register_node
@@ -296,9 +329,19 @@ class MultMatrix(NodeType):
     attributes = (Attr("matrixIn", "matrix", multi=True), Attr("matrixSum", "matrix", output=True))
 
     def compute(self, inp):
-        result = np.eye(4)
+        # Runs of constant factors are multiplied first (4×4 products), so each animated factor costs
+        # one batched product, and a product with a constant is one BLAS call (matrix_product).
+        factors: list[np.ndarray] = []  # in the order they apply: matrixIn[0] first
         for _, m in inp.multi("matrixIn"):
-            result = m @ result
+            if factors and m.ndim == 2 and factors[-1].ndim == 2:
+                factors[-1] = m @ factors[-1]
+            else:
+                factors.append(m)
+        if not factors:
+            return {"matrixSum": np.eye(4)}
+        result = factors[0] if len(factors) > 1 else factors[0].copy()  # never hand an input on as the output
+        for m in factors[1:]:
+            result = matrix_product(m, result)
         return {"matrixSum": result}
 
 
