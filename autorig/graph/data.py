@@ -134,7 +134,18 @@ class NurbsCurveData:
     # ---- evaluation (u (…,) broadcasts against the frame axis)
     def derivatives(self, u, order: int = 1) -> np.ndarray:
         """[C, C', …] at ``u``: (order + 1, …, 3)."""
-        return nurbs.curve_derivatives(self.cvs, self.knots, self.degree, u, order, self.weights, self.periodic)
+        u = np.asarray(u, dtype=np.float64)
+        planes = self.span_planes if u.shape == (self.frames,) and self.weights is None else None
+        return nurbs.curve_derivatives(self.cvs, self.knots, self.degree, u, order, self.weights, self.periodic,
+                                       span_planes=planes)
+
+    @cached_property
+    def span_planes(self) -> np.ndarray | None:
+        """Per-frame span polynomials (3, spans, degree + 1, F) of an animated polynomial curve,
+        built once per data object (every reader of it shares them); None otherwise."""
+        if self.frames is None or self.weights is not None:
+            return None
+        return nurbs.span_coefficient_planes(self.cvs, self.knots, self.degree)
 
     def point(self, u) -> np.ndarray:
         return self.derivatives(u, 0)[0]
@@ -162,8 +173,11 @@ class NurbsCurveData:
         parameterised curve); an animated curve a coarse one (4 per span, since it is
         built every frame), whose inversions are finished by exact Newton steps.
         """
-        per_span = max(8, min(256, 4096 // max(self.spans, 1))) if self.frames is None else 4
-        return nurbs.arc_length_table(self.cvs, self.knots, self.degree, per_span, self.weights)
+        if self.frames is None:
+            return nurbs.arc_length_table(self.cvs, self.knots, self.degree,
+                                          max(8, min(256, 4096 // max(self.spans, 1))), self.weights)
+        return nurbs.arc_length_table(self.cvs, self.knots, self.degree, 4, self.weights,
+                                      span_planes=self.span_planes)
 
     @cached_property
     def arc_length(self) -> np.ndarray:
@@ -288,28 +302,30 @@ class NurbsSurfaceData:
         (ulo, uhi), (vlo, vhi) = self.domain_u, self.domain_v
         return ulo + np.asarray(pu, float) * (uhi - ulo), vlo + np.asarray(pv, float) * (vhi - vlo)
 
-    def closest_point(self, points, guess=None):
-        """(u, v, position, distance) of the closest surface point to ``points`` (…, 3).
+    def closest_point(self, points, guess=None, partials: bool = False):
+        """(u, v, position, distance) of the closest surface point to ``points`` (…, 3), and
+        with ``partials`` also (S_u, S_v) (…, 3) there (for its normal, without re-evaluating).
 
         ``guess`` = (u0, v0) (…,) starts Newton there and falls back to the global search
         only where the result is in doubt (see ``nurbs.closest_point_on_surface``)."""
         return nurbs.closest_point_on_surface(*self._args(), points, self.weights,
-                                              self.form_u == 2, self.form_v == 2, guess=guess)
+                                              self.form_u == 2, self.form_v == 2, guess=guess,
+                                              partials=partials)
 
-    def closest_point_coherent(self, points, stride: int = 16):
+    def closest_point_coherent(self, points, stride: int = 16, partials: bool = False):
         """:meth:`closest_point` for a batch of consecutive frames whose queries move smoothly
         (a joint riding the surface): every ``stride``-th frame gets the global search, and
         every frame starts Newton from those results interpolated in time. The result is the
         same as the global search's (never farther: doubtful frames fall back to it), only
         cheaper. Without a frame axis of at least ``2·stride`` frames, or when the solved frames'
         parameters jump about (median step over 5% of the domain: not a smooth motion), the
-        global search for every frame.
+        global search for every frame. ``partials`` as for :meth:`closest_point`.
         """
         q = np.asarray(points, dtype=np.float64)
         surface_frames = self.frames
         lead = np.broadcast_shapes(q.shape[:-1], () if surface_frames is None else (surface_frames,))
         if len(lead) != 1 or lead[0] < 2 * stride:
-            return self.closest_point(q)
+            return self.closest_point(q, partials=partials)
         sub_q = q[::stride] if q.ndim == 2 else q
         sub = self if surface_frames is None else replace(
             self, cvs=self.cvs[::stride], weights=None if self.weights is None or self.weights.ndim == 2
@@ -320,11 +336,11 @@ class NurbsSurfaceData:
         (ulo, uhi), (vlo, vhi) = self.domain_u, self.domain_v
         jump = np.abs(np.diff(u_s)) / (uhi - ulo) + np.abs(np.diff(v_s)) / (vhi - vlo)
         if np.median(jump) > 0.05:      # not coherent (queries jump about): warm starts would not help
-            return self.closest_point(q)
-        # linear in time between the solved frames (the guess only has to be close)
-        frames = np.arange(lead[0])
-        guess = np.interp(frames, solved, u_s), np.interp(frames, solved, v_s)
-        return self.closest_point(q, guess=guess)
+            return self.closest_point(q, partials=partials)
+        # Catmull–Rom in time between the solved frames (error ~stride³): a smooth rider's guess
+        # is then usually within Newton's tolerance already (one evaluation per frame)
+        guess = nurbs.interpolate_strided(u_s, stride, lead[0]), nurbs.interpolate_strided(v_s, stride, lead[0])
+        return self.closest_point(q, guess=guess, partials=partials)
 
     def transformed(self, matrix) -> "NurbsSurfaceData":
         m = np.asarray(matrix, dtype=np.float64)
@@ -419,6 +435,24 @@ class MeshData:
         radius = float(np.linalg.norm(tri - centroids[:, None], axis=-1).max())
         return cKDTree(centroids), radius
 
+    @cached_property
+    def _triangles(self) -> np.ndarray:
+        """Per-triangle frames and in-plane shapes (19, T) (:func:`_triangle_table`; constant meshes)."""
+        v = self.vertices
+        return _triangle_table(*(np.ascontiguousarray(v[self.faces[:, k]].T) for k in range(3)))
+
+    @cached_property
+    def _grid(self) -> "_ClosestTriangleGrid":
+        """Candidate triangles per grid cell, built as queries arrive (constant meshes)."""
+        return _ClosestTriangleGrid(self)
+
+    @cached_property
+    def _face_corners(self) -> np.ndarray:
+        """Per face, per corner k: position, normal and uv in rows ``8k … 8k + 7`` (24, T)
+        (constant meshes; rows, so a query's face data comes in one gather)."""
+        return _corner_rows(self.vertices[self.faces], self.vertex_normals[self.faces],
+                            None if self.uvs is None else self.uvs[self.faces])
+
     def closest_point(self, points):
         """Closest point on the mesh to ``points`` (…, 3).
 
@@ -426,92 +460,433 @@ class MeshData:
         (…, 3), ``normal`` (…, 3) (vertex normals interpolated, unit), ``uv`` (…, 2)
         (zeros without uvs), ``vertex`` (…,) the closest face's corner nearest the point.
 
-        Constant meshes use an exact k-d tree search: the k nearest triangle centroids
-        give an upper bound ``d`` on the distance, and k doubles until the k-th centroid
-        is farther than ``d`` plus the largest triangle radius, so no triangle can be
-        closer. Animated meshes are searched by brute force (O(frames × triangles)), in
-        blocks that bound memory.
+        Exact: the face is a triangle at the smallest distance (the lowest index among
+        equally close ones, up to rounding). Constant meshes look the point up in a grid
+        whose cells list the only triangles that can be closest to any point in them
+        (:class:`_ClosestTriangleGrid`); points outside the grid, far from the mesh, or in
+        cells not worth building yet take an exact k-d tree search. Animated meshes are
+        searched by brute force (O(frames × triangles)), in blocks that bound memory.
         """
         q = np.asarray(points, dtype=np.float64)
         if self.frames is None:
-            face, pos, bary = self._closest_constant(q.reshape(-1, 3))
             lead = q.shape[:-1]
+            flat = q.reshape(-1, 3)
+            qc = [np.ascontiguousarray(flat[:, i]) for i in range(3)]
+            face = self._closest_constant(flat)
+            bary = _triangle_barycentric(self._triangles, face, *qc)
+            corners = np.take(self._face_corners, face, axis=1)         # (24, n)
         else:
             lead = np.broadcast_shapes(q.shape[:-1], (self.frames,))
-            face, pos, bary = self._closest_animated(np.broadcast_to(q, (*lead, 3)))
-        face, pos, bary = face.reshape(lead), pos.reshape(*lead, 3), bary.reshape(*lead, 3)
-        corners = self.faces[face]                                       # (…, 3)
-        if self.frames is None:
-            vn = self.vertex_normals[corners]                            # (…, 3, 3)
-            vp = self.vertices[corners]
-        else:
-            idx = np.arange(self.frames).reshape(lead[:1] + (1,) * (len(lead) - 1))
-            vn = self.vertex_normals[idx[..., None], corners]
-            vp = self.vertices[idx[..., None], corners]
-        normal = np.einsum("...k,...kd->...d", bary, vn)
-        length = np.linalg.norm(normal, axis=-1, keepdims=True)
-        normal = np.where(length > 1e-300, normal / np.maximum(length, 1e-300), 0.0)
-        uv = np.zeros((*lead, 2)) if self.uvs is None else np.einsum("...k,...kd->...d", bary, self.uvs[corners])
-        nearest = np.argmin(np.linalg.norm(vp - pos[..., None, :], axis=-1), axis=-1)
-        vertex = np.take_along_axis(corners, nearest[..., None], axis=-1)[..., 0]
-        return {"position": pos, "face": face, "barycentric": bary, "normal": normal, "uv": uv, "vertex": vertex}
+            face, bary = self._closest_animated(np.broadcast_to(q, (*lead, 3)))
+            frame = np.repeat(np.arange(self.frames), len(face) // self.frames)[:, None]
+            ids = self.faces[face]
+            corners = _corner_rows(self.vertices[frame, ids], self._normals_at(frame[:, 0], ids),
+                                   None if self.uvs is None else self.uvs[ids])
+        return _surface_at(self.faces, face, bary, corners, lead)
 
-    def _candidates(self, q: np.ndarray, faces: np.ndarray):
-        """Exact closest point of each query among its candidate faces (Q, k)."""
-        v = self.vertices
-        a, b, c = v[self.faces[faces, 0]], v[self.faces[faces, 1]], v[self.faces[faces, 2]]
-        pos, bary = nurbs.closest_point_on_triangles(q[:, None, :], a, b, c)
-        d2 = np.sum((pos - q[:, None, :]) ** 2, axis=-1)
-        best = np.argmin(d2, axis=-1)
-        rows = np.arange(len(q))
-        return faces[rows, best], pos[rows, best], bary[rows, best], d2[rows, best]
+    @cached_property
+    def _vertex_faces(self):
+        """The faces around each vertex (start (V,), count (V,), faces (3T,)), listed as
+        :attr:`vertex_normals` sums them: faces where it is corner 0, then 1, then 2."""
+        corner_major = self.faces.T.ravel()
+        order = np.argsort(corner_major, kind="stable")
+        count = np.bincount(corner_major, minlength=self.vertices.shape[-2])
+        return np.cumsum(count) - count, count, order % len(self.faces)
 
-    def _closest_constant(self, q: np.ndarray):
+    def _normals_at(self, frame: np.ndarray, ids: np.ndarray) -> np.ndarray:
+        """``vertex_normals[frame, ids]`` (n, k, 3) of an animated mesh for frames (n,) and
+        vertex ids (n, k), summing only the faces around those vertices on those frames
+        (the whole-mesh normals of every frame cost O(frames × faces))."""
+        if "vertex_normals" in self.__dict__ or self.normals is not None:   # no scatter-add to save
+            vn = self.vertex_normals
+            return vn[ids] if vn.ndim == 2 else vn[frame[:, None], ids]
+        start, count, faces = self._vertex_faces
+        around, offset = _runs(start[ids.ravel()], count[ids.ravel()])
+        at = np.repeat(np.repeat(frame, ids.shape[1]), count[ids.ravel()])
+        rows = at * self.vertices.shape[1]                                # into the (F·V, 3) vertex list
+        flat = self.vertices.reshape(-1, 3)
+        a, b, c = (np.take(flat, rows + self.faces[faces[around], k], axis=0) for k in range(3))
+        n = np.add.reduceat(np.cross(b - a, c - a), offset, axis=0).reshape(*ids.shape, 3)
+        length = np.sqrt(np.einsum("...i,...i->...", n, n))[..., None]
+        return np.where(length > 1e-300, n / np.maximum(length, 1e-300), 0.0)
+
+    def _closest_constant(self, q: np.ndarray) -> np.ndarray:
+        """Closest face (n,) int64 to each point q (n, 3) of a constant mesh."""
+        grid = self._grid
+        slot = grid.lookup(q)
+        handled = slot >= 0
+        if handled.all():
+            return grid.closest(q, slot)
+        face = np.empty(len(q), dtype=np.int64)
+        face[handled] = grid.closest(q[handled], slot[handled])
+        face[~handled] = self._closest_kdtree(q[~handled])
+        return face
+
+    def _closest_kdtree(self, q: np.ndarray) -> np.ndarray:
+        """Closest face (n,) by a k-d tree search: the k nearest triangle centroids give an
+        upper bound ``d`` on the distance, and k grows until the k-th centroid is farther
+        than ``d`` plus the largest triangle radius, so no other triangle can be closer."""
         tree, radius = self._tree
         n_tri = len(self.faces)
         face = np.zeros(len(q), dtype=np.int64)
-        pos = np.zeros((len(q), 3))
-        bary = np.zeros((len(q), 3))
         todo = np.arange(len(q))
         k = min(8, n_tri)
         while len(todo):
             if 4 * k >= n_tri:      # nearly everything is a candidate: test all triangles
-                idx = np.broadcast_to(np.arange(n_tri), (len(todo), n_tri))
-                for start in range(0, len(todo), max(1, 200_000 // n_tri)):   # bounded memory
-                    rows = todo[start:start + max(1, 200_000 // n_tri)]
-                    f, p, b, _ = self._candidates(q[rows], idx[:len(rows)])
-                    face[rows], pos[rows], bary[rows] = f, p, b
+                step = max(1, 200_000 // n_tri)                          # bounded memory
+                for start in range(0, len(todo), step):
+                    rows = todo[start:start + step]
+                    face[rows] = self._closest_of(q[rows], np.broadcast_to(np.arange(n_tri), (len(rows), n_tri)))[0]
                 break
             dist, idx = tree.query(q[todo], k=k)
             dist, idx = dist.reshape(len(todo), -1), idx.reshape(len(todo), -1)
-            f, p, b, d2 = self._candidates(q[todo], idx)
-            face[todo], pos[todo], bary[todo] = f, p, b
+            f, d2 = self._closest_of(q[todo], np.sort(idx, axis=1))
+            face[todo] = f
             # Triangles beyond the k-th centroid are at least dist_k - radius away.
             done = dist[:, -1] - radius >= np.sqrt(d2)
             todo = todo[~done]
             k = min(4 * k, n_tri)
-        return face, pos, bary
+        return face
+
+    def _closest_of(self, q: np.ndarray, faces: np.ndarray):
+        """The first closest of each point's candidate faces (n, k), sorted: (face (n,), d² (n,))."""
+        n, k = faces.shape
+        d2 = _triangle_distance2(self._triangles, faces.ravel(), *(np.repeat(q[:, i], k) for i in range(3)))
+        d2 = d2.reshape(n, k)
+        best = np.argmin(d2, axis=1)
+        rows = np.arange(n)
+        return faces[rows, best], d2[rows, best]
 
     def _closest_animated(self, q: np.ndarray):
-        """q (F, …, 3) against per-frame vertices (F, V, 3): brute force over all triangles."""
+        """q (F, …, 3) against per-frame vertices (F, V, 3): brute force over all triangles,
+        in blocks of frames (each block's triangle table measures its points at once).
+        Returns (face (n,), barycentric (3, n)) over the points flattened frame-major."""
         frames = q.shape[0]
         qf = q.reshape(frames, -1, 3)                                    # (F, P, 3)
-        tri = self.vertices[:, self.faces]                               # (F, T, 3, 3)
-        n_tri = tri.shape[1]
-        per_block = max(1, 2_000_000 // max(1, n_tri * qf.shape[1]))
-        face = np.empty(qf.shape[:2], dtype=np.int64)
-        pos = np.empty(qf.shape)
-        bary = np.empty(qf.shape)
+        n_pts, n_tri = qf.shape[1], len(self.faces)
+        per_block = max(1, 65_536 // max(1, n_tri * n_pts))            # tables of ~10 MB at most
+        face = np.empty((frames, n_pts), dtype=np.int64)
+        bary = np.empty((3, frames, n_pts))
         for start in range(0, frames, per_block):                      # blocks of frames, not one frame each
             sl = slice(start, start + per_block)
-            t = tri[sl, None]                                            # (f, 1, T, 3, 3)
-            p, b = nurbs.closest_point_on_triangles(qf[sl, :, None, :], t[..., 0, :], t[..., 1, :], t[..., 2, :])
-            d2 = np.sum((p - qf[sl, :, None, :]) ** 2, axis=-1)
-            best = np.argmin(d2, axis=-1)                                # (f, P)
+            block = self.vertices[sl]
+            table = _triangle_table(*(np.take(block, self.faces[:, k], axis=1).reshape(-1, 3).T for k in range(3)))
+            f = table.shape[1] // n_tri
+            # Pair (frame j, point p, triangle t) measures table entry j·T + t.
+            tri = None if n_pts == 1 else (np.arange(f)[:, None, None] * n_tri
+                                           + np.arange(n_tri)).repeat(n_pts, axis=1).ravel()
+            pts = qf[sl].reshape(-1, 3)
+            d2 = _triangle_distance2(table, tri, *(np.repeat(pts[:, i], n_tri) for i in range(3)))
+            best = np.argmin(d2.reshape(f, n_pts, n_tri), axis=-1)     # (f, P)
             face[sl] = best
-            pos[sl] = np.take_along_axis(p, best[..., None, None], axis=2)[:, :, 0]
-            bary[sl] = np.take_along_axis(b, best[..., None, None], axis=2)[:, :, 0]
-        return face.reshape(q.shape[:-1]), pos.reshape(q.shape), bary.reshape(q.shape)
+            entry = (np.arange(f)[:, None] * n_tri + best).ravel()
+            b = _triangle_barycentric(table, entry, *(np.ascontiguousarray(pts[:, i]) for i in range(3)))
+            bary[:, sl] = b.reshape(3, f, n_pts)
+        return face.ravel(), bary.reshape(3, -1)
+
+
+# ------------------------------------------------ closest point on a mesh: kernels and grid
+
+# Rows of the per-triangle table used by _triangle_distance2 (each (T,) float64): the triangle's
+# orthonormal frame (edge AB direction, in-plane perpendicular toward C, normal), the frame
+# coordinates of corner A, and the triangle in its own plane: A = (0, 0), B = (L, 0), C with
+# y ≥ 0, as unit directions and lengths of the edges AC and BC.
+_TRI_ROWS = ("ex", "ey", "ez", "px", "py", "pz", "nx", "ny", "nz", "ox", "oy", "oz",
+             "ab", "acx", "acy", "ac", "bcx", "bcy", "bc")
+
+
+def _triangle_table(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """The per-triangle table (19, T) of :data:`_TRI_ROWS` for corners ``a, b, c`` given as
+    components (3, T).
+
+    Degenerate triangles get an orthonormal frame too (``frame_from_axes``'s fallbacks), with
+    C on the x axis or at the origin, so they measure as their edges (never NaN).
+    """
+    from autorig.math.matrices import frame_from_axes
+
+    dot = lambda u, v: u[0] * v[0] + u[1] * v[1] + u[2] * v[2]       # noqa: E731
+    e0, e1 = b - a, c - a
+    frame = frame_from_axes(e0.T, e1.T)                                # columns: AB, ⟂ toward C, normal
+    table = np.empty((len(_TRI_ROWS), a.shape[1]))
+    for j in range(3):
+        table[3 * j:3 * j + 3] = frame[:, :, j].T
+    ex, ep, en = table[0:3], table[3:6], table[6:9]
+    cy = dot(ep, e1)
+    below = cy < 0.0
+    if below.any():                                                    # C above AB, also for slivers
+        ep[:, below] *= -1.0
+        en[:, below] *= -1.0
+        cy = np.abs(cy)
+    ab, cx = dot(ex, e0), dot(ex, e1)
+    table[9], table[10], table[11] = dot(ex, a), dot(ep, a), dot(en, a)
+    table[12], table[15], table[18] = ab, np.hypot(cx, cy), np.hypot(cx - ab, cy)
+    for row, (dx, length) in ((13, (cx, table[15])), (16, (cx - ab, table[18]))):
+        # Unit direction of edge AC / BC; a zero-length edge takes the x axis (any unit works).
+        zero = length <= 0.0
+        inv = 1.0 / np.where(zero, 1.0, length) if zero.any() else 1.0 / length
+        table[row], table[row + 1] = np.where(zero, 1.0, dx * inv), cy * inv
+    return table
+
+
+def _triangle_distance2(table: np.ndarray, tri: np.ndarray | None, qx, qy, qz) -> np.ndarray:
+    """Squared distance from points (qx, qy, qz) (each (P,)) to triangles ``tri`` (P,) int of
+    ``table`` (:func:`_triangle_table`; ``tri`` None: the table's own columns, one per
+    point): (P,) float64, one independent pair per entry.
+
+    In each triangle's frame the query is (x, y, z): z is its height over the plane and
+    (x, y) is compared with the flat triangle. Outside it (on the outer side of an edge, or on
+    an edge) the in-plane distance is the nearest of the three edge segments, inside it is 0.
+    Every term is a difference of frame coordinates, so a point on the surface measures ~1e-16,
+    not the √ε of ``|ap|² − projection²``; no branches (component arithmetic on flat arrays).
+    """
+    t = table if tri is None else np.take(table, tri, axis=1)         # (19, P), rows contiguous
+    x = t[0] * qx + t[1] * qy + t[2] * qz - t[9]
+    y = t[3] * qx + t[4] * qy + t[5] * qz - t[10]
+    z = t[6] * qx + t[7] * qy + t[8] * qz - t[11]
+    gap = x - np.clip(x, 0.0, t[12])                                   # edge AB: the x axis, C above
+    best = gap * gap + y * y
+    outside = -y                                                       # how far beyond each edge
+    # Edge AC from A: B lies on its right, so outward is its left.
+    along, h = t[13] * x + t[14] * y, t[13] * y - t[14] * x
+    along -= np.clip(along, 0.0, t[15])
+    np.minimum(best, along * along + h * h, out=best)
+    np.maximum(outside, h, out=outside)
+    # Edge BC from B: A lies on its left, so outward is its right.
+    xb = x - t[12]
+    along, h = t[16] * xb + t[17] * y, t[17] * xb - t[16] * y
+    along -= np.clip(along, 0.0, t[18])
+    np.minimum(best, along * along + h * h, out=best)
+    np.maximum(outside, h, out=outside)
+    best *= outside >= 0.0                                             # inside: the height alone
+    best += z * z
+    return best
+
+
+def _triangle_barycentric(table: np.ndarray, tri: np.ndarray, qx, qy, qz) -> np.ndarray:
+    """Barycentric coordinates (3, n) of the closest point on triangles ``tri`` (n,) of
+    ``table`` to points (qx, qy, qz) (each (n,)), the measure of :func:`_triangle_distance2`:
+    inside the triangle the foot of the perpendicular, else the nearest point of the nearest
+    edge (the first of equals: AB, AC, BC)."""
+    t = np.take(table, tri, axis=1)
+    x = t[0] * qx + t[1] * qy + t[2] * qz - t[9]
+    y = t[3] * qx + t[4] * qy + t[5] * qz - t[10]
+    ab, acx, acy, ac, bcx, bcy, bc = t[12:19]
+    xb = x - ab
+    along_ac, along_bc = acx * x + acy * y, bcx * xb + bcy * y
+    h_ac, h_bc = acx * y - acy * x, bcy * xb - bcx * y                # outward distances
+    s_ab, s_ac, s_bc = np.clip(x, 0.0, ab), np.clip(along_ac, 0.0, ac), np.clip(along_bc, 0.0, bc)
+    d_ab = (x - s_ab) ** 2 + y * y
+    d_ac = (along_ac - s_ac) ** 2 + h_ac * h_ac
+    d_bc = (along_bc - s_bc) ** 2 + h_bc * h_bc
+    t_ab, t_ac, t_bc = _fraction(s_ab, ab), _fraction(s_ac, ac), _fraction(s_bc, bc)
+    on_ac = d_ac < d_ab
+    on_bc = d_bc < np.minimum(d_ab, d_ac)
+    bary = np.empty((3, len(tri)))
+    bary[1] = np.where(on_bc, 1.0 - t_bc, np.where(on_ac, 0.0, t_ab))
+    bary[2] = np.where(on_bc, t_bc, np.where(on_ac, t_ac, 0.0))
+    inside = np.maximum(np.maximum(-y, h_ac), h_bc) < 0.0              # strictly: there ab, acy > 0
+    if inside.any():
+        w = _fraction(y, acy * ac)                                     # C = (acx, acy)·ac
+        np.copyto(bary[1], _fraction(x - w * acx * ac, ab), where=inside)
+        np.copyto(bary[2], w, where=inside)
+    bary[0] = 1.0 - bary[1] - bary[2]
+    return bary
+
+
+def _fraction(s: np.ndarray, n: np.ndarray) -> np.ndarray:
+    """s / n, 0 where n is 0 (a zero-length edge or a flat triangle)."""
+    positive = n > 0
+    return s / n if positive.all() else np.divide(s, n, out=np.zeros_like(s), where=positive)
+
+
+def _corner_rows(positions: np.ndarray, normals: np.ndarray, uvs: np.ndarray | None) -> np.ndarray:
+    """(24, n) rows ``8k … 8k + 7`` = corner k's position, normal, uv (zeros without uvs) from
+    ``positions``/``normals`` (n, 3, 3) and ``uvs`` (n, 3, 2)."""
+    rows = np.zeros((3, 8, len(positions)))
+    rows[:, 0:3] = np.moveaxis(positions, 0, -1)
+    rows[:, 3:6] = np.moveaxis(normals, 0, -1)
+    if uvs is not None:
+        rows[:, 6:8] = np.moveaxis(uvs, 0, -1)
+    return rows.reshape(24, -1)
+
+
+def _surface_at(faces: np.ndarray, face: np.ndarray, bary: np.ndarray, corners: np.ndarray, lead: tuple) -> dict:
+    """The closest-point dict of :meth:`MeshData.closest_point` from the closest ``face`` (n,),
+    its ``bary`` (3, n) and its :func:`_corner_rows` ``corners`` (24, n), shaped ``lead``."""
+    u, v, w = bary
+    mix = corners[0:8] * u + corners[8:16] * v + corners[16:24] * w      # (8, n): position, normal, uv
+    pos, normal, uv = mix[0:3], mix[3:6], mix[6:8]
+    length = np.sqrt(normal[0] * normal[0] + normal[1] * normal[1] + normal[2] * normal[2])
+    ok = length > 1e-300
+    normal *= 1.0 / length if ok.all() else np.divide(1.0, length, out=np.zeros_like(length), where=ok)
+    gap = [((corners[8 * k:8 * k + 3] - pos) ** 2).sum(axis=0) for k in range(3)]
+    nearest = np.where(gap[1] < gap[0], 1, 0)
+    nearest[gap[2] < np.minimum(gap[0], gap[1])] = 2
+    out = lambda a, *shape: a.T.reshape(*lead, *shape)                # (n, k) views of the rows  # noqa: E731
+    return {"position": out(pos, 3), "face": face.reshape(lead), "barycentric": out(bary, 3),
+            "normal": out(normal, 3), "uv": out(uv, 2), "vertex": faces[face, nearest].reshape(lead)}
+
+
+class _ClosestTriangleGrid:
+    """Candidate triangles per cell of a uniform grid around a constant mesh: for every point
+    of a cell, its closest triangle is among the cell's candidates (exact, not a heuristic).
+
+    A cell with center c and half-diagonal h lists the triangles t with
+    ``reach(t) = dist(c, t) ≤ D + 2h``, D the distance from c to the mesh, nearest first:
+    any point p of the cell has ``dist(p, mesh) ≤ D + h``, and a triangle farther from c
+    than ``D + 2h`` is farther than that from p. A query p then measures the first
+    candidate, d0, and keeps only the candidates with ``reach ≤ d0 + |p − c|`` (the others
+    are farther from p than d0): about half of them near the surface.
+
+    Cells are built for points that reuse them: the second time a cell is looked up, or
+    when two points of one batch share it (a smooth path does; scattered one-off points
+    take the k-d tree search instead, which costs less than building their cells). A cell
+    whose candidates a k-d tree search cannot bound cheaply (far from the mesh) is marked
+    so, and its queries take the k-d tree search too.
+    """
+
+    MAX_CELLS = 1 << 22           # dense int32 cell index: 16 MB at most
+    MAX_NEIGHBOURS = 256          # centroids a cell's k-d tree search may look at before giving up
+    UNSEEN, FAR, SEEN = -1, -2, -3
+
+    def __init__(self, mesh: "MeshData"):
+        self.mesh = mesh
+        v = mesh.vertices
+        tri = v[mesh.faces]
+        edges = np.linalg.norm(tri - np.roll(tri, 1, axis=1), axis=-1).ravel()
+        lo, hi = v.min(axis=0), v.max(axis=0)
+        size = float(np.max(hi - lo))
+        positive = edges[edges > 0]
+        # Cells an eighth of a typical edge: a cell near the surface lists the few triangles
+        # around it. The margin covers points near (not on) the mesh.
+        cell = 0.125 * float(np.median(positive)) if len(positive) else max(size, 1.0) / 64
+        margin = 0.25 * size + 2 * cell
+        self.origin = lo - margin
+        extent = hi - lo + 2 * margin
+        dims = np.maximum(np.ceil(extent / cell), 1)
+        if np.prod(dims) > self.MAX_CELLS:
+            cell *= float(np.cbrt(np.prod(dims) / self.MAX_CELLS)) * 1.01
+            dims = np.maximum(np.ceil(extent / cell), 1)
+        self.cell = cell
+        self.dims = dims.astype(np.int64)
+        self.half_diagonal = 0.5 * np.sqrt(3.0) * cell
+        self.slot = np.full(int(np.prod(self.dims)), self.UNSEEN, dtype=np.int32)
+        self.start = np.zeros(0, dtype=np.int64)                     # per built cell (slot)
+        self.count = np.zeros(0, dtype=np.int64)
+        self.center = np.zeros((3, 0))                                # per built cell, components
+        self.faces = np.zeros(0, dtype=np.int64)                     # per candidate, nearest first
+        self.reach = np.zeros(0)
+
+    def lookup(self, q: np.ndarray) -> np.ndarray:
+        """Cell slot (n,) of each point q (n, 3), building reused cells; -1 where the grid
+        does not answer (outside it, far from the mesh, or a cell not reused yet)."""
+        ijk = np.floor((q - self.origin) * (1.0 / self.cell))
+        inside = np.all((ijk >= 0) & (ijk < self.dims), axis=-1)
+        ijk = ijk.astype(np.int64)
+        if not inside.all():
+            ijk[~inside] = 0
+        cell = (ijk[:, 0] * self.dims[1] + ijk[:, 1]) * self.dims[2] + ijk[:, 2]
+        slot = self.slot[cell]
+        new = ((slot == self.UNSEEN) | (slot == self.SEEN)) & inside
+        if new.any():
+            cells, uses = np.unique(cell[new], return_counts=True)
+            reused = (uses > 1) | (self.slot[cells] == self.SEEN)
+            self.slot[cells[~reused]] = self.SEEN
+            if reused.any():
+                self._build(cells[reused])
+            slot = self.slot[cell]
+        slot = slot.astype(np.int64)
+        slot[~inside | (slot < 0)] = -1
+        return slot
+
+    def closest(self, q: np.ndarray, slot: np.ndarray) -> np.ndarray:
+        """Closest face (n,) to points q (n, 3) among their cells' (``slot`` (n,)) candidates:
+        the smallest distance, the lowest face index among equals."""
+        mesh = self.mesh
+        if not len(q):
+            return np.zeros(0, dtype=np.int64)
+        start, count = self.start[slot], self.count[slot]
+        qc = [np.ascontiguousarray(q[:, i]) for i in range(3)]
+        # The first candidate bounds the distance; a candidate can only win if its reach
+        # minus the point's offset from the center is within that bound.
+        first = self.faces[start]
+        d2_first = _triangle_distance2(mesh._triangles, first, *qc)
+        gap = [c - np.take(center, slot) for c, center in zip(qc, self.center)]
+        limit = np.sqrt(d2_first) + np.sqrt(gap[0] * gap[0] + gap[1] * gap[1] + gap[2] * gap[2])
+        limit += 1e-9 * (limit + self.half_diagonal)                  # rounding of the bounds
+        # Candidates within the limit: a prefix of each cell's run (nearest first), found by
+        # a binary search inside every run at once (a few steps: runs are short).
+        lo, hi = start + 1, start + count
+        for _ in range(int(count.max()).bit_length()):
+            mid = (lo + hi) >> 1
+            active = lo < hi
+            within = np.take(self.reach, mid, mode="clip") <= limit
+            lo = np.where(active & within, mid + 1, lo)
+            hi = np.where(active & ~within, mid, hi)
+        count = lo - start - 1                                          # kept after the first
+        face = first
+        more = np.flatnonzero(count)
+        if len(more):
+            pair, offset = _runs(start + 1, count)
+            tri = self.faces[pair]
+            d2 = _triangle_distance2(mesh._triangles, tri, *(np.repeat(c, count) for c in qc))
+            offset = offset[more]                                       # the non-empty runs
+            low = np.minimum.reduceat(d2, offset)
+            best = np.minimum.reduceat(np.where(d2 <= np.repeat(low, count[more]), tri, len(mesh.faces)), offset)
+            d2_first, first_more = d2_first[more], first[more]
+            face = first.copy()
+            face[more] = np.where((low < d2_first) | ((low == d2_first) & (best < first_more)), best, first_more)
+        return face
+
+    def _build(self, cells: np.ndarray) -> None:
+        """Candidates of ``cells`` (n,) linear cell ids (a k-d tree search over centroids)."""
+        mesh = self.mesh
+        tree, radius = mesh._tree
+        n_tri = len(mesh.faces)
+        ijk = np.stack(np.unravel_index(cells, tuple(self.dims)), axis=-1)
+        centers = self.origin + (ijk + 0.5) * self.cell
+        slack = 1e-9 * (self.half_diagonal + radius)                  # rounding of the bounds below
+        todo = np.arange(len(cells))
+        k_max = min(n_tri, self.MAX_NEIGHBOURS)
+        k = min(16, k_max)
+        found_cells, found_faces, found_reach = [], [], []
+        while len(todo):
+            dist, idx = tree.query(centers[todo], k=k)
+            dist, idx = dist.reshape(len(todo), -1), idx.reshape(len(todo), -1)
+            c = centers[todo]
+            d2 = _triangle_distance2(mesh._triangles, idx.ravel(), *(np.repeat(c[:, i], k) for i in range(3)))
+            d = np.sqrt(d2).reshape(idx.shape)
+            bound = d.min(axis=1) + 2 * self.half_diagonal + slack      # D + 2h
+            # Triangles past the k-th centroid are at least dist_k - radius from the center.
+            complete = (k >= n_tri) | (dist[:, -1] - radius > bound + slack)
+            rows, cols = np.nonzero((d <= bound[:, None]) & complete[:, None])
+            found_cells.append(todo[rows])
+            found_faces.append(idx[rows, cols])
+            found_reach.append(d[rows, cols])
+            todo = todo[~complete]
+            if len(todo) and k >= k_max:                                   # far from the mesh
+                self.slot[cells[todo]] = self.FAR
+                break
+            k = min(4 * k, k_max)
+        rows, faces, reach = (np.concatenate(x) for x in (found_cells, found_faces, found_reach))
+        order = np.lexsort((faces, reach, rows))                       # per cell, nearest first
+        rows, faces, reach = rows[order], faces[order], reach[order]
+        built, first, count = np.unique(rows, return_index=True, return_counts=True)
+        self.slot[cells[built]] = np.arange(len(self.start), len(self.start) + len(built))
+        self.start = np.concatenate([self.start, len(self.faces) + first])
+        self.count = np.concatenate([self.count, count])
+        self.center = np.concatenate([self.center, centers[built].T], axis=1)
+        self.faces = np.concatenate([self.faces, faces])
+        self.reach = np.concatenate([self.reach, reach])
+
+
+def _runs(start: np.ndarray, count: np.ndarray):
+    """Indices of the runs ``start[i] … start[i] + count[i] − 1`` laid end to end (Σ count,)
+    and where each run begins in that list (n,); empty runs take no room."""
+    offset = np.cumsum(count) - count
+    index = np.arange(int(offset[-1] + count[-1]) if len(count) else 0)
+    index += np.repeat(start - offset, count)
+    return index, offset
 
 
 def as_geometry(value, plug: str, kinds: tuple[type, ...] = (NurbsCurveData, NurbsSurfaceData, MeshData)):

@@ -37,7 +37,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from functools import lru_cache
-from math import comb
+from math import comb, perm
 
 import numpy as np
 
@@ -433,27 +433,36 @@ def _rational_curve(ders_h: list[np.ndarray]) -> list[np.ndarray]:
 
 
 def curve_derivatives(cvs, knots, degree: int, u, order: int = 1, weights=None,
-                      periodic: bool = False) -> np.ndarray:
+                      periodic: bool = False, span_planes=None) -> np.ndarray:
     """Point and derivatives ``[C, C', …, C^(order)]``: (order + 1, ..., d) float64.
 
     ``cvs`` (..., n_cv, d); ``u`` (...,) broadcast against the cvs' leading axes.
-    ``weights`` (..., n_cv) makes the curve rational.
+    ``weights`` (..., n_cv) makes the curve rational. One parameter per frame (``u`` (F,))
+    on an animated polynomial curve (cvs (F, n, d)) is evaluated from the curve's per-frame
+    span polynomials (:func:`span_coefficient_planes`, (d, S, p+1, F)): pass them as
+    ``span_planes`` when already built; from 64 frames on they are built here.
     """
     kn = _prepare(knots, degree)
     cvs = np.asarray(cvs, dtype=np.float64)
     _check_cv_count(cvs.shape[-2], kn)
     u = clamp_parameter(u, knots, degree, periodic)
     pts = cvs if weights is None else _homogeneous(cvs, weights)
+    if weights is None and pts.ndim == 3 and u.shape == pts.shape[:1] and (
+            span_planes is not None or len(u) >= _POLY_SPEED_MIN_BATCH):
+        planes = span_coefficient_planes(pts, knots, degree) if span_planes is None else span_planes
+        return _framed_curve_derivatives(planes, kn, u, order)
     if pts.ndim == 2:
-        # Constant curve: per-span polynomial coefficients of C and its derivatives,
-        # (S, order+1, p+1, d), then one product with the powers of t.
-        sp = _span_polys(kn)
-        s, powers, inv_h = _span_and_powers(u, sp)
-        idx = sp.first[:, None] + np.arange(kn.degree + 1)            # (S, p+1)
-        coeff = np.einsum("srmj,sjd->srmd", _derivative_coeffs(sp, order), pts[idx])
-        stacked = _pick_span(powers, s, coeff)                          # (..., order+1, d)
-        if order:
-            stacked = stacked * _derivative_scale(inv_h, order)[..., None]
+        stacked = _constant_curve_stack(pts, kn, u, order)             # (..., order+1, d)
+    elif u.ndim == 0:
+        # One parameter on an animated curve: a constant basis row weighs p+1 CV planes.
+        first, basis = _local_basis(u, kn, order)                      # (), (order+1, p+1)
+        local = pts[..., int(first):int(first) + kn.degree + 1, :]     # (..., p+1, d)
+        out = np.empty((order + 1,) + local.shape[:-2] + local.shape[-1:])
+        for r in range(order + 1):
+            np.multiply(local[..., 0, :], basis[r, 0], out=out[r])
+            for j in range(1, kn.degree + 1):
+                out[r] += basis[r, j] * local[..., j, :]
+        return out if weights is None else np.stack(_rational_curve(list(out)))
     else:
         first, basis = _local_basis(u, kn, order)                      # (..., order+1, p+1)
         local = _gather_local(pts, first, kn.degree)                   # (..., p+1, d)
@@ -462,6 +471,77 @@ def curve_derivatives(cvs, knots, degree: int, u, order: int = 1, weights=None,
     if weights is not None:
         ders = _rational_curve(ders)
     return np.stack(ders)
+
+
+def _constant_curve_stack(pts: np.ndarray, kn: _Knots, u: np.ndarray, order: int) -> np.ndarray:
+    """[C, C', …, C^(order)] of a constant curve ``pts`` (n, D) at clamped ``u`` (...): (..., order+1, D).
+
+    Per-span polynomial coefficients of C and its derivatives, (S, order+1, p+1, D), then
+    one product with the powers of t (:func:`_pick_span`)."""
+    sp = _span_polys(kn)
+    s, powers, inv_h = _span_and_powers(u, sp)
+    idx = sp.first[:, None] + np.arange(kn.degree + 1)            # (S, p+1)
+    coeff = np.einsum("srmj,sjd->srmd", _derivative_coeffs(sp, order), pts[idx])
+    stacked = _pick_span(powers, s, coeff)                          # (..., order+1, D)
+    if order:
+        stacked = stacked * _derivative_scale(inv_h, order)[..., None]
+    return stacked
+
+
+def span_coefficient_planes(cvs, knots, degree: int) -> np.ndarray:
+    """Per-frame power coefficients of an animated polynomial curve on every span: (d, S, p+1, F).
+
+    On span s, ``C(u) = Σ_m planes[c, s, m] · t^m`` with ``t = (u - breaks[s]) / h_s``
+    (coordinate c, one value per frame): the constant span polynomials of the basis
+    (S·(p+1), n) applied to each coordinate's (n, F) control-point plane in one product.
+    ``cvs`` (F, n, d).
+    """
+    kn = _prepare(knots, degree)
+    cvs = np.asarray(cvs, dtype=np.float64)
+    _check_cv_count(cvs.shape[-2], kn)
+    sp = _span_polys(kn)
+    p, n_span = kn.degree, len(sp.inv_h)
+    mat = np.zeros((n_span, p + 1, kn.n_cv))
+    for s in range(n_span):
+        mat[s, :, sp.first[s]:sp.first[s] + p + 1] = sp.coeff[s]
+    planes = _coordinate_planes(cvs)                                       # (d, n, F)
+    return (mat.reshape(-1, kn.n_cv) @ planes).reshape(planes.shape[0], n_span, p + 1, planes.shape[-1])
+
+
+def _framed_curve_derivatives(planes: np.ndarray, kn: _Knots, u: np.ndarray, order: int) -> np.ndarray:
+    """[C, …, C^(order)] of an animated curve at one clamped parameter per frame ``u`` (F,),
+    from its span polynomials ``planes`` (d, S, p+1, F): (order + 1, F, d).
+
+    Each frame reads its span's p+1 coefficients per coordinate (flat gathers) and runs
+    Horner on (F,) arrays for the value and each t-derivative, scaled by 1/h^r."""
+    sp = _span_polys(kn)
+    d, n_span, n_coef, n_frames = planes.shape
+    p = n_coef - 1
+    span = np.clip(np.searchsorted(sp.breaks, u, side="right") - 1, 0, n_span - 1)
+    t = (u - sp.breaks[span]) * sp.inv_h[span]
+    inv_h = sp.inv_h[span]
+    flat = planes.reshape(-1)
+    base = span * (n_coef * n_frames) + np.arange(n_frames)
+    out = np.empty((order + 1, n_frames, d))
+    # d^r/dt^r Σ_m c_m t^m = Σ_{m>=r} c_m m!/(m-r)! t^(m-r), by Horner from the top.
+    factors = [[float(perm(m, r)) for m in range(n_coef)] for r in range(order + 1)]
+    for c in range(d):
+        coef = [flat[base + (c * n_span * n_coef + m) * n_frames] for m in range(n_coef)]
+        scale = None
+        for r in range(order + 1):
+            if r > p:
+                out[r, :, c] = 0.0
+                continue
+            factor = factors[r]
+            v = coef[p] * factor[p]                                       # a new array (coef is reused)
+            for m in range(p - 1, r - 1, -1):
+                v = v * t
+                v += coef[m] * factor[m] if factor[m] != 1.0 else coef[m]
+            if r:
+                scale = inv_h if r == 1 else scale * inv_h
+                v *= scale
+            out[r, :, c] = v
+    return out
 
 
 def _check_cv_count(n: int, kn: _Knots) -> None:
@@ -490,24 +570,25 @@ def curve_tangent(cvs, knots, degree: int, u, weights=None, periodic: bool = Fal
     kn = _prepare(knots, degree)
     d1 = (curve_derivative(cvs, knots, degree, u, 1, weights, periodic) if first_derivative is None
           else np.asarray(first_derivative, dtype=np.float64))
+    speed = np.sqrt(np.einsum("...i,...i->...", d1, d1))[..., None]
+    bad = speed[..., 0] <= 1e-12
+    if not bad.any():
+        return d1 / speed
+    # Nudge the parameter toward the interior by a small fraction of the domain.
+    uu = np.broadcast_to(clamp_parameter(u, knots, degree, periodic), bad.shape)
+    span = kn.hi - kn.lo
+    step = 1e-4 * span
+    nudged = np.where(uu + step <= kn.hi, uu + step, uu - step)
+    sign = np.where(uu + step <= kn.hi, 1.0, -1.0)[..., None]
+    d1n = curve_derivative(cvs, knots, degree, nudged, 1, weights, periodic) * sign
+    d1 = np.where(bad[..., None], d1n, d1)
     speed = np.linalg.norm(d1, axis=-1, keepdims=True)
     bad = speed[..., 0] <= 1e-12
     if np.any(bad):
-        # Nudge the parameter toward the interior by a small fraction of the domain.
-        uu = np.broadcast_to(clamp_parameter(u, knots, degree, periodic), bad.shape)
-        span = kn.hi - kn.lo
-        step = 1e-4 * span
-        nudged = np.where(uu + step <= kn.hi, uu + step, uu - step)
-        sign = np.where(uu + step <= kn.hi, 1.0, -1.0)[..., None]
-        d1n = curve_derivative(cvs, knots, degree, nudged, 1, weights, periodic) * sign
-        d1 = np.where(bad[..., None], d1n, d1)
+        ends = curve_derivatives(cvs, knots, degree, np.array([kn.lo, kn.hi]), 0, weights)[0]
+        chord = ends[..., 1, :] - ends[..., 0, :]
+        d1 = np.where(bad[..., None], chord, d1)
         speed = np.linalg.norm(d1, axis=-1, keepdims=True)
-        bad = speed[..., 0] <= 1e-12
-        if np.any(bad):
-            ends = curve_derivatives(cvs, knots, degree, np.array([kn.lo, kn.hi]), 0, weights)[0]
-            chord = ends[..., 1, :] - ends[..., 0, :]
-            d1 = np.where(bad[..., None], chord, d1)
-            speed = np.linalg.norm(d1, axis=-1, keepdims=True)
     return np.where(speed > 1e-300, d1 / np.maximum(speed, 1e-300), 0.0)
 
 
@@ -530,9 +611,15 @@ def surface_derivatives(cvs, knots_u, knots_v, degree_u: int, degree_v: int, u, 
                          f"({ku.n_cv} × {kv.n_cv} expected)")
     u = clamp_parameter(u, knots_u, degree_u, periodic_u)
     v = clamp_parameter(v, knots_v, degree_v, periodic_v)
+    pts = cvs if weights is None else _homogeneous(cvs, weights)
+    if pts.ndim == 3 and (u.ndim == 0 or v.ndim == 0):
+        both = _surface_on_isoparm(pts, ku, kv, u, v, order)            # (..., k, l, D)
+        if weights is None:
+            return np.moveaxis(both, (-3, -2), (0, 1))
+        table = [[both[..., k, l_, :] for l_ in range(order + 1)] for k in range(order + 1)]
+        return np.stack([np.stack(row) for row in _rational_surface(table, order)])
     fu, nu = _local_basis(u, ku, order)
     fv, nv = _local_basis(v, kv, order)
-    pts = cvs if weights is None else _homogeneous(cvs, weights)
     # Gather the (p_u+1) × (p_v+1) CVs each parameter pair uses: (..., pu+1, pv+1, d).
     iu = fu[..., None] + np.arange(ku.degree + 1)
     iv = fv[..., None] + np.arange(kv.degree + 1)
@@ -554,6 +641,30 @@ def surface_derivatives(cvs, knots_u, knots_v, degree_u: int, degree_v: int, u, 
     table = [[both[..., k, l_, :] for l_ in range(order + 1)] for k in range(order + 1)]
     table = _rational_surface(table, order)
     return np.stack([np.stack(row) for row in table])
+
+
+def _surface_on_isoparm(pts: np.ndarray, ku: _Knots, kv: _Knots, u: np.ndarray, v: np.ndarray,
+                        order: int) -> np.ndarray:
+    """S^{(k,l)} of a constant surface ``pts`` (n_u, n_v, D) where one of the clamped
+    parameters is a single value: (..., order+1 (k), order+1 (l), D).
+
+    Fixing u = u0 leaves the isoparm curves Q_k(v) = Σ_i N_i^(k)(u0) P_i·, with
+    (order+1)·D coordinates and the v knots; they are evaluated like a constant curve
+    (per-span polynomials, :func:`_constant_curve_stack`). Fixing v works the same way.
+    """
+    d = pts.shape[-1]
+    if u.ndim == 0:
+        fu, nu = _local_basis(u, ku, order)                           # (), (k, pu+1)
+        rows = pts[int(fu):int(fu) + ku.degree + 1]                   # (pu+1, n_v, D)
+        iso = np.einsum("ki,ivd->vkd", nu, rows).reshape(pts.shape[1], -1)      # (n_v, k·D)
+        stack = _constant_curve_stack(iso, kv, v, order)              # (..., l, k·D)
+        stack = stack.reshape(stack.shape[:-1] + (order + 1, d))      # (..., l, k, D)
+        return np.swapaxes(stack, -3, -2)
+    fv, nv = _local_basis(v, kv, order)                               # (), (l, pv+1)
+    cols = pts[:, int(fv):int(fv) + kv.degree + 1]                    # (n_u, pv+1, D)
+    iso = np.einsum("lj,ujd->uld", nv, cols).reshape(pts.shape[0], -1)          # (n_u, l·D)
+    stack = _constant_curve_stack(iso, ku, u, order)                  # (..., k, l·D)
+    return stack.reshape(stack.shape[:-1] + (order + 1, d))           # (..., k, l, D)
 
 
 def _rational_surface(h: list, order: int) -> list:
@@ -679,8 +790,9 @@ def _speed_at(cvs, knots, degree, u_const, weights) -> np.ndarray:
         _check_cv_count(cvs.shape[-2], kn)
         planes = _coordinate_planes(cvs)                                     # (d, n, B)
         if planes.shape[-1] >= _POLY_SPEED_MIN_BATCH:
-            squares = _square_coefficients(_derivative_planes(planes, kn))
-            return _speed_from_squares(u_const, kn, planes, squares).reshape((len(u_const),) + lead)
+            d_coef = _derivative_planes(planes, kn)
+            return _speed_from_squares(u_const, kn, d_coef, _square_coefficients(d_coef)).reshape(
+                (len(u_const),) + lead)
         b1 = _basis_derivs(np.clip(u_const, kn.lo, kn.hi), kn, 1)[1]      # (K, n)
         return _speed_blocks(b1, planes).reshape((len(u_const),) + lead)
     d1 = curve_derivative(cvs[..., None, :, :], knots, degree, u_const, 1,
@@ -717,16 +829,17 @@ def _square_coefficients(d_coef: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return q, np.abs(q).sum(axis=1)
 
 
-def _speed_from_squares(u_const: np.ndarray, kn: _Knots, planes: np.ndarray, squares: tuple) -> np.ndarray:
-    """|C'(u)| at constant samples u (K,) for every column of ``planes`` (d, n, B): (K, B).
+def _speed_from_squares(u_const: np.ndarray, kn: _Knots, d_coef: np.ndarray, squares: tuple) -> np.ndarray:
+    """|C'(u)| at constant samples u (K,) for every column (frame) of C'\'s span polynomials
+    ``d_coef`` (d, S, p, B) (:func:`_derivative_planes`): (K, B).
 
     On each span, |C'(t)|² is a polynomial of degree 2(p−1) in the local parameter t
     whose coefficients (per frame) are dot products of C'\'s power coefficients
     (:func:`_derivative_planes`). One small product per span with the samples' powers
     of t then gives |C'|² directly: two passes over the (K, B) result instead of one
     per coordinate and operation. Where |C'|² is tiny next to its coefficients (near a
-    cusp) the expansion cancels, so those entries are recomputed from C' by the basis
-    functions (as :func:`_speed_blocks` does). ``squares`` from :func:`_square_coefficients`.
+    cusp) the expansion cancels, so those entries are recomputed from C' itself (its span
+    polynomial, by Horner). ``squares`` from :func:`_square_coefficients`.
     """
     sp = _span_polys(kn)
     n_span = len(sp.inv_h)
@@ -736,7 +849,7 @@ def _speed_from_squares(u_const: np.ndarray, kn: _Knots, planes: np.ndarray, squ
     order = np.argsort(span, kind="stable")                                     # samples grouped by span
     span, t = span[order], ((u_const - sp.breaks[span]) * sp.inv_h[span])[order]
     ends = np.searchsorted(span, np.arange(n_span + 1))
-    grouped = np.empty((len(u_const), planes.shape[-1]))
+    grouped = np.empty((len(u_const), d_coef.shape[-1]))
     for s in range(n_span):
         a, b = ends[s], ends[s + 1]
         if a == b:
@@ -746,9 +859,12 @@ def _speed_from_squares(u_const: np.ndarray, kn: _Knots, planes: np.ndarray, squ
         small = sq <= _SQUARE_CANCELLATION * scale[s]
         if small.any():
             r, col = np.nonzero(small)
-            b1 = _basis_derivs(np.clip(u_const[order[a + r]], kn.lo, kn.hi), kn, 1)[1]      # (m, n)
-            der = np.einsum("in,cni->ic", b1, planes[:, :, col])
-            sq[r, col] = np.einsum("ic,ic->i", der, der)
+            coef = d_coef[:, s][:, :, col]                                       # (d, p, m)
+            tr = t[a + r]
+            der = coef[:, -1]
+            for m in range(coef.shape[1] - 2, -1, -1):
+                der = der * tr + coef[:, m]
+            sq[r, col] = np.einsum("ci,ci->i", der, der)
         np.sqrt(sq, out=sq)
     if np.all(order[1:] > order[:-1]):
         return grouped
@@ -785,12 +901,14 @@ def _speed_blocks(b1: np.ndarray, planes: np.ndarray) -> np.ndarray:
     return out
 
 
-def arc_length_table(cvs, knots, degree: int, samples_per_span: int = 16, weights=None) -> ArcLengthTable:
+def arc_length_table(cvs, knots, degree: int, samples_per_span: int = 16, weights=None,
+                     span_planes=None) -> ArcLengthTable:
     """Cumulative arc length at dense parameter samples.
 
     Each sub-interval is integrated by 5-point Gauss–Legendre (exact to degree 9),
     so a cubic span with the default 16 sub-intervals uses 80 nodes (plus 16 for the slopes).
-    ``cvs`` (..., n_cv, d) → table with ``s``/``speed`` (..., K).
+    ``cvs`` (..., n_cv, d) → table with ``s``/``speed`` (..., K). ``span_planes``: the
+    animated curve's :func:`span_coefficient_planes`, when already built (C' is read from them).
     """
     u = _sample_params(knots, degree, int(samples_per_span))
     cvs = np.asarray(cvs, dtype=np.float64)
@@ -806,24 +924,24 @@ def arc_length_table(cvs, knots, degree: int, samples_per_span: int = 16, weight
         # nodes and the samples (each in span order), C'\'s coefficients kept for the inversion.
         kn = _prepare(knots, degree)
         _check_cv_count(cvs.shape[-2], kn)
-        planes = _coordinate_planes(cvs)                             # (d, n, F)
-        d_coef = _derivative_planes(planes, kn)
+        d_coef = (_derivative_planes(_coordinate_planes(cvs), kn) if span_planes is None
+                  else _differentiate_planes(span_planes, kn))       # (d, S, p, F)
         squares = _square_coefficients(d_coef)
-        g = _speed_from_squares(nodes, kn, planes, squares).reshape((len(h), len(_GL_W), -1))   # (K-1, 5, B)
-        knot_speed = _speed_from_squares(u, kn, planes, squares)                               # (K, B)
+        g = _speed_from_squares(nodes, kn, d_coef, squares).reshape((len(h), len(_GL_W), -1))   # (K-1, 5, B)
+        knot_speed = _speed_from_squares(u, kn, d_coef, squares)                               # (K, B)
     else:
         g = _speed_at(cvs, knots, degree, nodes, weights).reshape((len(h), len(_GL_W), -1))
         knot_speed = _speed_at(cvs, knots, degree, u, weights)
-    pieces = g[:, 0] * _GL_W[0]                                      # (K-1, B): Σ_g w_g·|C'|, ·h
-    for j in range(1, len(_GL_W)):
-        pieces += g[:, j] * _GL_W[j]
+    pieces = _GL_W @ g                                               # (K-1, B): Σ_g w_g·|C'|, ·h
     pieces *= h[:, None]
     s = np.empty((len(u), pieces.shape[1]))
     s[0] = 0.0
     for i in range(len(h)):   # running sum over table pieces (cumsum along axis 0 is slower)
         np.add(s[i], pieces[i], out=s[i + 1])
-    s = np.ascontiguousarray(s.T).reshape(lead + (len(u),))
-    speed = np.ascontiguousarray(knot_speed.reshape(len(u), -1).T).reshape(lead + (len(u),))
+    # (…, K) views of the samples-first (K, B) arrays (no transposed copies): the animated
+    # inversion reads them samples-first (one compare per sample along the frames).
+    s = s.T.reshape(lead + (len(u),))
+    speed = knot_speed.reshape(len(u), -1).T.reshape(lead + (len(u),))
     return ArcLengthTable(u, s, speed, cvs, np.asarray(knots, float), int(degree), weights, d_coef)
 
 
@@ -884,6 +1002,30 @@ def _hermite_root(s0, s1, v0, v1, h, target, iterations: int = 6):
     return np.where(ok, tau, 0.0)
 
 
+def _hermite_guess(s0, s1, v0, v1, h, target, iterations: int = 4):
+    """τ in [0, 1] with H(τ) ≈ target (H as in :func:`_hermite_root`) for a start that exact
+    Newton steps on the curve will finish: plain Newton from the chord guess, clipped to
+    [0, 1], a fixed number of steps (from the chord guess the error falls as 1e-2, 1e-4,
+    1e-9, 1e-16 on typical pieces: far below the table's own O(h⁴) error after 4).
+    Pure arithmetic on (...) arrays."""
+    m0, m1 = h * v0, h * v1
+    span = s1 - s0
+    ok = span > 1e-300
+    safe = span if ok.all() else np.where(ok, span, 1.0)
+    tau = np.clip((target - s0) / safe, 0.0, 1.0)
+    c0 = s0 - target
+    c1 = m0
+    c2 = 3.0 * span - 2.0 * m0 - m1
+    c3 = m0 + m1 - 2.0 * span
+    c2x2, c3x3 = 2.0 * c2, 3.0 * c3
+    for _ in range(iterations):
+        value = ((c3 * tau + c2) * tau + c1) * tau + c0
+        slope = (c3x3 * tau + c2x2) * tau + c1
+        # H' >= 0 on a monotone table; never divide by 0.
+        tau = np.clip(tau - value / np.maximum(slope, 1e-300), 0.0, 1.0)
+    return tau if ok.all() else np.where(ok, tau, 0.0)
+
+
 def u_at_arc_length(table: ArcLengthTable, s, exact_steps: int = 0) -> np.ndarray:
     """Parameter at arc length ``s`` from the start, (...,) float64.
 
@@ -905,6 +1047,18 @@ def u_at_arc_length(table: ArcLengthTable, s, exact_steps: int = 0) -> np.ndarra
         k = np.clip(np.searchsorted(tab_s, s, side="right") - 1, 0, len(tab_s) - 2)
         s0, s1 = tab_s[k], tab_s[k + 1]
         v0, v1 = table.speed[k], table.speed[k + 1]
+    elif tab_s.ndim == 2 and tab_s.shape[:-1] == lead and table.speed.shape == tab_s.shape and (
+            tab_s.T.flags.c_contiguous and table.speed.T.flags.c_contiguous):
+        # One table row per frame, stored samples-first (K, F): k counts the interior samples
+        # at or below s, one contiguous compare per sample; flat indices k·F + frame.
+        by_sample, n_frames = tab_s.T, tab_s.shape[0]
+        k = (by_sample[1] <= s).astype(np.intp) if len(table.u) > 2 else np.zeros(lead, dtype=np.intp)
+        for j in range(2, len(table.u) - 1):
+            k += by_sample[j] <= s
+        flat = k * n_frames + np.arange(n_frames)
+        rows_s, rows_v = by_sample.reshape(-1), table.speed.T.reshape(-1)
+        s0, s1 = rows_s[flat], rows_s[flat + n_frames]
+        v0, v1 = rows_v[flat], rows_v[flat + n_frames]
     elif tab_s.shape[:-1] == lead and table.speed.shape == tab_s.shape:
         # One table row per query (an animated curve): flat indices into the (…, K) rows.
         k = np.count_nonzero(tab_s[..., 1:-1] <= s[..., None], axis=-1)   # 0..K-2
@@ -919,7 +1073,10 @@ def u_at_arc_length(table: ArcLengthTable, s, exact_steps: int = 0) -> np.ndarra
         take = lambda a, off: np.take_along_axis(a, (k + off)[..., None], axis=-1)[..., 0]  # noqa: E731
         s0, s1, v0, v1 = take(tab_s, 0), take(tab_s, 1), take(speed, 0), take(speed, 1)
     u0, u1 = table.u[k], table.u[k + 1]
-    u = u0 + (u1 - u0) * _hermite_root(s0, s1, v0, v1, u1 - u0, s)
+    # Followed by exact steps, the cubic needs solving only to well below the table's own
+    # O(h⁴) error (:func:`_hermite_guess`); alone, to convergence.
+    root = _hermite_guess if exact_steps else _hermite_root
+    u = u0 + (u1 - u0) * root(s0, s1, v0, v1, u1 - u0, s)
     if exact_steps and _frame_aligned_polynomial(table, lead):
         return _exact_steps_framed(table, k, u0, u1, u, s0, s, exact_steps)
     if exact_steps:
@@ -961,6 +1118,15 @@ def _derivative_planes(planes: np.ndarray, kn: _Knots) -> np.ndarray:
     return (mat.reshape(-1, kn.n_cv) @ planes).reshape(planes.shape[0], n_span, p, planes.shape[-1])
 
 
+def _differentiate_planes(span_planes: np.ndarray, kn: _Knots) -> np.ndarray:
+    """C'\'s span polynomials (d, S, p, F) from C\'s (d, S, p+1, F) (:func:`span_coefficient_planes`):
+    ``d/du Σ_m c_m t^m = Σ_m (m+1) c_{m+1} t^m / h_s``."""
+    sp = _span_polys(kn)
+    p = span_planes.shape[2] - 1
+    factor = np.arange(1, p + 1)[None, :, None] * sp.inv_h[:, None, None]        # (S, p, 1)
+    return span_planes[:, :, 1:] * factor
+
+
 def _exact_steps_framed(table: ArcLengthTable, k, u0, u1, u, s0, s, steps: int) -> np.ndarray:
     """The exact Newton steps of :func:`u_at_arc_length` for an animated polynomial curve
     whose frames match the queries: the same iteration (3-point Gauss–Legendre of |C'|
@@ -984,7 +1150,8 @@ def _exact_steps_framed(table: ArcLengthTable, k, u0, u1, u, s0, s, steps: int) 
         return [[flat[base + (c * n_span * p + m) * n_frames] for m in range(p)] for c in range(planes.shape[0])]
 
     def speed(coeffs, t):
-        """|C'| at local parameters t (F,) or (F, 3): Horner per coordinate."""
+        """|C'| at local parameters t (F,) or (3, F) (nodes first: every operation runs along
+        frames): Horner per coordinate."""
         sq = None
         for cm in coeffs:
             v = cm[p - 1] * t + cm[p - 2] if p > 1 else cm[0] + np.zeros(t.shape)
@@ -996,21 +1163,24 @@ def _exact_steps_framed(table: ArcLengthTable, k, u0, u1, u, s0, s, steps: int) 
         return np.sqrt(sq, out=sq)
 
     coeffs = coefficients(span)
-    coeffs_col = [[c[:, None] for c in cm] for cm in coeffs]
     brk, inv_h = sp.breaks[span], sp.inv_h[span]
+    t0 = (u0 - brk) * inv_h                                                      # piece start, local
     for _ in range(steps):
-        nodes = u0[:, None] + (u - u0)[:, None] * _GL3_X                           # (F, 3)
-        sp_nodes = speed(coeffs_col, (nodes - brk[:, None]) * inv_h[:, None])
+        t = (u - brk) * inv_h
+        nodes = t0 + (t - t0) * _GL3_X[:, None]                                  # (3, F)
+        sp_nodes = speed(coeffs, nodes)
         u_span = np.clip(np.searchsorted(sp.breaks, u, side="right") - 1, 0, n_span - 1)
         moved = u_span != span
         if np.any(moved):   # u at a span break: the next span's polynomial, as curve_derivative reads it
             own = coefficients(u_span)
             sp_u = speed(own, (u - sp.breaks[u_span]) * sp.inv_h[u_span])
         else:
-            sp_u = speed(coeffs, (u - brk) * inv_h)
-        s_u = s0 + (sp_nodes @ _GL3_W) * (u - u0)
+            sp_u = speed(coeffs, t)
+        s_u = s0 + (_GL3_W @ sp_nodes) * (u - u0)
         ok = sp_u > 1e-12
-        step = np.where(ok, (s_u - s) / np.where(ok, sp_u, 1.0), 0.0)
+        step = (s_u - s) / (sp_u if ok.all() else np.where(ok, sp_u, 1.0))
+        if not ok.all():
+            step[~ok] = 0.0
         u = np.clip(u - step, u0, u1)
     return u
 
@@ -1222,7 +1392,9 @@ class _SurfaceQueries:
     gives, per query and cell, a distance no point of the cell beats, and
     :meth:`doubtful_cells` decides which cells may still hold a closer point than a result.
     A constant polynomial open surface is also evaluated from its cells' power-basis
-    polynomials (:meth:`evaluate`), which is cheaper than the B-spline basis.
+    polynomials (:meth:`evaluate`), which is cheaper than the B-spline basis; any polynomial
+    surface with rows last (:meth:`_contract`). A result within roundoff of its query (see
+    ``on_surface2``) is the global minimum as it stands: it takes no step and no bound.
     """
 
     def __init__(self, cv, w, q, knots_u, knots_v, degree_u, degree_v, periodic_u, periodic_v,
@@ -1239,6 +1411,11 @@ class _SurfaceQueries:
         self.bv = _sample_params(knots_v, degree_v, self.pieces_v)
         (self.ulo, self.uhi), (self.vlo, self.vhi) = (self.ku.lo, self.ku.hi), (self.kv.lo, self.kv.hi)
         self._boxes = None
+        self.grid_partials = None       # a constant polynomial surface's sample partials (see grid)
+        self._columns = self._poly_columns = None    # gather layouts, made on first use
+        # Squared distance below which a result is the query itself up to roundoff (1e-11 of
+        # the surface's coordinate scale): the global minimum, with no bound to check.
+        self.on_surface2 = (1e-11 * float(np.abs(cv).max(initial=0.0) + 1e-300)) ** 2
 
     # ---- evaluation
     def _cell_polynomials(self):
@@ -1254,45 +1431,113 @@ class _SurfaceQueries:
                 self._polys = np.einsum("ki,lj,cijd->ckld", _bernstein_to_power(pu), _bernstein_to_power(pv), nets)
         return self._polys
 
+    # The partials a Newton step needs, (k, l) = ∂^(k+l)S/∂u^k∂v^l with k + l <= 2.
+    _ORDERS = ((0, 0), (1, 0), (0, 1), (2, 0), (1, 1), (0, 2))
+
+    @staticmethod
+    def _contract(wu, wv, values, degree_u, degree_v):
+        """Σ_ij wu[k, i] wv[l, j] values[ij] for every (k, l) of ``_ORDERS``: (3, 3, n, d) like
+        ``surface_derivatives`` (the orders above 2 in total, and above a degree, are zero).
+
+        ``wu`` (3, p_u+1, n), ``wv`` (3, p_v+1, n) per-row weights (basis functions or powers
+        and their derivatives), ``values`` (d, (p_u+1)(p_v+1), n): rows last, so each step is
+        one contiguous elementwise product (no batch of tiny matrix products)."""
+        d, q, n = values.shape
+        orders = [(k, l_) for k, l_ in _SurfaceQueries._ORDERS if k <= degree_u and l_ <= degree_v]
+        weights = np.empty((len(orders), degree_u + 1, degree_v + 1, n))
+        for m, (k, l_) in enumerate(orders):
+            np.multiply(wu[k, :, None], wv[l_, None, :], out=weights[m])
+        weights = weights.reshape(len(orders), q, n)
+        sd = np.zeros((3, 3, n, d))
+        for c in range(d):
+            out = np.einsum("kqn,qn->kn", weights, values[c])
+            for m, (k, l_) in enumerate(orders):
+                sd[k, l_, :, c] = out[m]
+        return sd
+
     def _evaluate_cells(self, polys, uu, vv):
-        """S and its partials up to order 2, (3, 3, n, d) like ``surface_derivatives``, from
-        the cells' power-basis polynomials (the orders above 2 in total are left zero)."""
+        """S and its partials up to order 2 from the cells' power-basis polynomials (constant
+        surfaces): each row's cell coefficients against the powers of its local parameters."""
         pu, pv = polys.shape[1] - 1, polys.shape[2] - 1
         nv = len(self.bv) - 1
 
         def locate(x, breaks, degree):
-            cell = np.clip(np.searchsorted(breaks, x, side="right") - 1, 0, len(breaks) - 2)
+            # (minimum/maximum: np.clip on integers costs several times more here)
+            cell = np.minimum(np.maximum(np.searchsorted(breaks, x, side="right") - 1, 0), len(breaks) - 2)
             inv_h = 1.0 / (breaks[cell + 1] - breaks[cell])
             t = (x - breaks[cell]) * inv_h
-            powers = np.zeros((3, len(x), degree + 1))           # d^k/dx^k of (1, t, t², …)
-            powers[0, :, 0] = 1.0
+            powers = np.zeros((3, degree + 1, len(x)))           # d^k/dx^k of (1, t, t², …)
+            powers[0, 0] = 1.0
             for k in range(1, degree + 1):
-                powers[0, :, k] = powers[0, :, k - 1] * t
-                powers[1, :, k] = k * powers[0, :, k - 1] * inv_h
+                powers[0, k] = powers[0, k - 1] * t
+                powers[1, k] = k * powers[0, k - 1] * inv_h
                 if k > 1:
-                    powers[2, :, k] = k * (k - 1) * powers[0, :, k - 2] * inv_h * inv_h
+                    powers[2, k] = k * (k - 1) * powers[0, k - 2] * inv_h * inv_h
             return cell, powers
 
         cu, pw_u = locate(uu, self.bu, pu)
         cv, pw_v = locate(vv, self.bv, pv)
-        co = polys[cu * nv + cv]                                                # (n, p_u+1, p_v+1, d)
-        sd = np.zeros((3, 3) + (len(uu), polys.shape[-1]))
-        for k in range(3):
-            along_u = np.einsum("nk,nkld->nld", pw_u[k], co)
-            for m in range(3 - k):
-                sd[k, m] = np.einsum("nl,nld->nd", pw_v[m], along_u)
-        return sd
+        if self._poly_columns is None:                                          # (d, Q, C), once
+            self._poly_columns = np.ascontiguousarray(polys.reshape(len(polys), -1, polys.shape[-1]).T)
+        values = np.take(self._poly_columns, cu * nv + cv, axis=2)               # (d, Q, n)
+        return self._contract(pw_u, pw_v, values, pu, pv)
+
+    @staticmethod
+    def _basis_rows_last(x, kn: _Knots):
+        """The p+1 non-zero basis functions at clamped ``x`` (n,) and their first two
+        derivatives, rows last: (first CV (n,), N (3, p+1, n)). Every span's polynomials in one
+        (S·3·(p+1), p+1) @ (p+1, n) product, then each row's span picked."""
+        sp = _span_polys(kn)
+        p, n_span, n = kn.degree, len(sp.inv_h), len(x)
+        s = np.minimum(np.maximum(np.searchsorted(sp.breaks, x, side="right") - 1, 0), n_span - 1)
+        inv_h = sp.inv_h[s]
+        t = (x - sp.breaks[s]) * inv_h
+        powers = np.empty((p + 1, n))
+        powers[0] = 1.0
+        for k in range(1, p + 1):
+            powers[k] = powers[k - 1] * t
+        table = np.moveaxis(_derivative_coeffs(sp, 2), 2, -1).reshape(n_span, 3 * (p + 1), p + 1)
+        every = table.reshape(-1, p + 1) @ powers                                # (S·3·(p+1), n)
+        flat = np.swapaxes(every.reshape(n_span, 3 * (p + 1), n), 0, 1).reshape(3 * (p + 1), n_span * n)
+        basis = np.take(flat, s * n + np.arange(n), axis=1).reshape(3, p + 1, n)
+        basis[1] *= inv_h
+        basis[2] *= inv_h * inv_h
+        return sp.first[s], basis
+
+    def _evaluate_local(self, idx, uu, vv):
+        """S and its partials up to order 2 of a polynomial surface from the B-spline basis:
+        the (p_u+1)(p_v+1) CVs of each row's span (an animated surface's own frame)."""
+        ku, kv = self.ku, self.kv
+        fu, nu_ = self._basis_rows_last(uu, ku)                                # (n,), (3, p_u+1, n)
+        fv, nv_ = self._basis_rows_last(vv, kv)
+        pu, pv = ku.degree, kv.degree
+        flat = ((fu[:, None, None] + np.arange(pu + 1)[:, None]) * kv.n_cv
+                + (fv[:, None, None] + np.arange(pv + 1))).reshape(len(uu), -1)  # (n, Q) CV index
+        if self.cv.ndim == 4:                                                   # this row's frame
+            flat += (idx * (ku.n_cv * kv.n_cv))[:, None]
+        values = np.take(self._cv_columns(), flat.T, axis=1)                    # (d, Q, n)
+        return self._contract(nu_, nv_, values, pu, pv)
+
+    def _cv_columns(self):
+        """The CVs as (d, rows·n_u·n_v), coordinates first (for gathers with rows last)."""
+        if self._columns is None:
+            d = self.cv.shape[-1]
+            self._columns = np.ascontiguousarray(self.cv.reshape(-1, d).T)
+        return self._columns
 
     def evaluate(self, idx, uu, vv):
+        """(sd (3, 3, n, d) partials up to order 2, r = S − q (n, d), |r|² (n,)) at (uu, vv) for rows ``idx``."""
+        uu, vv = np.asarray(uu, dtype=np.float64), np.asarray(vv, dtype=np.float64)
         polys = self._cell_polynomials()
         if polys is not None:
-            sd = self._evaluate_cells(polys, np.asarray(uu, dtype=np.float64), np.asarray(vv, dtype=np.float64))
-            r = sd[0, 0] - self.q[idx]
-            return sd, r, np.einsum("...i,...i->...", r, r)
-        c = self.cv if self.cv.ndim == 3 else self.cv[idx]
-        ww = self.w if (self.w is None or self.w.ndim == 2) else self.w[idx]
-        sd = surface_derivatives(c, self.knots_u, self.knots_v, self.degree_u, self.degree_v, uu, vv, 2, ww,
-                                 self.periodic_u, self.periodic_v)
+            sd = self._evaluate_cells(polys, uu, vv)
+        elif self.w is None:
+            sd = self._evaluate_local(idx, uu, vv)
+        else:
+            c = self.cv if self.cv.ndim == 3 else self.cv[idx]
+            ww = self.w if self.w.ndim == 2 else self.w[idx]
+            sd = surface_derivatives(c, self.knots_u, self.knots_v, self.degree_u, self.degree_v, uu, vv, 2, ww,
+                                     self.periodic_u, self.periodic_v)
         r = sd[0, 0] - self.q[idx]
         return sd, r, np.einsum("...i,...i->...", r, r)
 
@@ -1303,21 +1548,33 @@ class _SurfaceQueries:
         vs = _sample_params(self.knots_v, self.degree_v, self.samples_per_span)
         gu, gv = (x.ravel() for x in np.meshgrid(us, vs, indexing="ij"))
         q = self.q[idx]
-        cv = self.cv if self.cv.ndim == 3 else self.cv[idx]
-        w = self.w if (self.w is None or self.w.ndim == 2) else self.w[idx]
-        if cv.ndim == 3:
-            samples = surface_point(cv, self.knots_u, self.knots_v, self.degree_u, self.degree_v, gu, gv, w)
-            d2 = np.einsum("kd,kd->k", samples, samples) - 2.0 * (q @ samples.T) + np.einsum("nd,nd->n", q, q)[:, None]
-        else:
-            if w is None:
-                tensor = (basis_functions(gu, self.knots_u, self.degree_u)[:, :, None]
-                          * basis_functions(gv, self.knots_v, self.degree_v)[:, None, :])
-                samples = _batched_samples(tensor.reshape(len(gu), -1), cv.reshape(len(cv), -1, cv.shape[-1]))
+        if self.cv.ndim == 3:
+            if self.w is None:   # the samples' partials too (once): the first Newton step starts from them
+                if self.grid_partials is None:
+                    self.grid_partials = self.evaluate(np.zeros(len(gu), dtype=np.intp), gu, gv)[0]
+                samples = self.grid_partials[0, 0]
             else:
-                samples = surface_point(cv[:, None], self.knots_u, self.knots_v, self.degree_u, self.degree_v,
-                                        gu, gv, w[:, None])
+                samples = surface_point(self.cv, self.knots_u, self.knots_v, self.degree_u, self.degree_v, gu, gv,
+                                        self.w)
+            return gu, gv, (np.einsum("kd,kd->k", samples, samples) - 2.0 * (q @ samples.T)
+                            + np.einsum("nd,nd->n", q, q)[:, None])
+        if self.w is not None:
+            w = self.w if self.w.ndim == 2 else self.w[idx]
+            samples = surface_point(self.cv[idx][:, None], self.knots_u, self.knots_v, self.degree_u, self.degree_v,
+                                    gu, gv, w[:, None])
             diff = samples - q[:, None, :]
-            d2 = np.einsum("nkd,nkd->nk", diff, diff)
+            return gu, gv, np.einsum("nkd,nkd->nk", diff, diff)
+        # An animated polynomial surface: every row's samples from its own frame's CVs, one
+        # (n, n_cv) @ (n_cv, K) product per coordinate, rows first (no per-row gather).
+        tensor = (basis_functions(gu, self.knots_u, self.degree_u)[:, :, None]
+                  * basis_functions(gv, self.knots_v, self.degree_v)[:, None, :]).reshape(len(gu), -1)
+        columns = self._cv_columns().reshape(q.shape[-1], len(self.cv), -1)            # (d, N, n_cv)
+        everyone = len(idx) == len(self.cv) and bool(np.all(idx == np.arange(len(idx))))
+        d2 = np.zeros((len(idx), len(gu)))
+        for c in range(q.shape[-1]):
+            diff = (columns[c] if everyone else columns[c][idx]) @ tensor.T                 # (n, K)
+            diff -= q[:, c:c + 1]
+            d2 += diff * diff
         return gu, gv, d2
 
     # ---- patch bounds
@@ -1654,7 +1911,8 @@ class _SurfaceQueries:
 
     # ---- Newton
     def newton(self, idx, u, v, first=None, cell=None):
-        """Projected 2-D Newton from (u, v) (n,) for queries ``idx``: (u, v, pos, dist², converged).
+        """Projected 2-D Newton from (u, v) (n,) for queries ``idx``: (u, v, pos, dist², converged,
+        partials (2, n, d): S_u and S_v at the result).
 
         ``cell`` = (u_lo, u_hi, v_lo, v_hi), each (n,), keeps every row's parameters inside its
         rectangle (the minimum over one cell) instead of the domain. Rows may repeat a query."""
@@ -1681,11 +1939,16 @@ class _SurfaceQueries:
         everyone = np.arange(len(idx))
         u = np.array(clamp_u(np.asarray(u, dtype=np.float64), everyone), dtype=np.float64)
         v = np.array(clamp_v(np.asarray(v, dtype=np.float64), everyone), dtype=np.float64)
-        rows = np.arange(len(idx))
         sd, r, dist2 = self.evaluate(idx, u, v) if first is None else first
         pos = sd[0, 0].copy()
-        converged = np.zeros(len(idx), dtype=bool)
-        active = rows
+        partials = np.stack([sd[1, 0], sd[0, 1]])                              # (2, n, d): S_u, S_v
+        # A point within roundoff of the query (a rider on the surface) is the global
+        # minimum already: it needs no step.
+        converged = dist2 <= self.on_surface2
+        active = np.flatnonzero(~converged)
+        if len(active) < len(idx):
+            sd, r = sd[:, :, active], r[active]
+        tol_u, tol_v = 1e-7 * (uhi - ulo), 1e-7 * (vhi - vlo)
         for _ in range(self.iterations):
             if not len(active):
                 break
@@ -1704,11 +1967,50 @@ class _SurfaceQueries:
             dv = np.where(newton, (a * g_v - b * g_u) / dets, g_v / scale_v)
             hold_u = ~wrap_u & ((at_lo_u(ua, active) & (g_u > 0)) | (at_hi_u(ua, active) & (g_u < 0)))
             hold_v = ~wrap_v & ((at_lo_v(va, active) & (g_v > 0)) | (at_hi_v(va, active) & (g_v < 0)))
+            curved = newton
             if np.any(hold_u | hold_v):
                 dv = np.where(hold_u, np.where(c > _EPS, g_v / np.where(c > _EPS, c, 1.0), g_v / scale_v), dv)
                 du = np.where(hold_v, np.where(a > _EPS, g_u / np.where(a > _EPS, a, 1.0), g_u / scale_u), du)
                 du, dv = np.where(hold_u, 0.0, du), np.where(hold_v, 0.0, dv)
+                curved = np.where(hold_u, (c > _EPS) | hold_v, np.where(hold_v, a > _EPS, newton))
+            # Converged: a Newton step below 1e-6 of the domain leaves the parameter off by
+            # ~(1e-6)² (quadratic convergence). Such a step is taken on the second-order Taylor
+            # expansion at hand (error ~step³ ≤ 1e-18 of the domain) instead of a new evaluation.
+            small = np.flatnonzero(curved & (np.abs(du) <= 10.0 * tol_u) & (np.abs(dv) <= 10.0 * tol_v))
             trying = np.arange(len(active))
+            if len(small):
+                whole = len(small) == len(active)               # the usual last iteration
+                pick = (lambda x: x) if whole else (lambda x: x[small])  # noqa: E731
+                at = pick(active)
+                cu = clamp_u(u[at] - pick(du), at)
+                cv_ = clamp_v(v[at] - pick(dv), at)
+                # the step actually taken (the wrap of a periodic direction changes no point)
+                eu = (-pick(du) if wrap_u else cu - u[at])[:, None]
+                ev = (-pick(dv) if wrap_v else cv_ - v[at])[:, None]
+                s_uv = pick(sd[1, 1])
+                s_u0, s_v0 = pick(sd[1, 0]), pick(sd[0, 1])
+                s_u = s_u0 + pick(sd[2, 0]) * eu + s_uv * ev
+                s_v = s_v0 + s_uv * eu + pick(sd[0, 2]) * ev
+                step = 0.5 * (s_u0 + s_u) * eu + 0.5 * (s_v0 + s_v) * ev
+                res = pick(r) + step
+                d2 = dot(res, res)
+                take = d2 <= dist2[at] + 1e-13 * (1.0 + dist2[at])            # roundoff slack
+                p_new = pick(sd[0, 0]) + step
+                if not take.all():
+                    at, small = at[take], small[take]
+                    cu, cv_, p_new, d2, s_u, s_v = (x[take] for x in (cu, cv_, p_new, d2, s_u, s_v))
+                u[at], v[at], pos[at], dist2[at] = cu, cv_, p_new, d2
+                partials[0, at], partials[1, at] = s_u, s_v
+                converged[at] = True
+                still = np.ones(len(active), dtype=bool)
+                still[small] = False
+                rest = np.flatnonzero(still)             # the rows still stepping
+                if not len(rest):
+                    break
+                active, sd, r = active[rest], sd[:, :, rest], r[rest]
+                du, dv, g_u, g_v, scale_u, scale_v, hold_u, hold_v = (
+                    x[rest] for x in (du, dv, g_u, g_v, scale_u, scale_v, hold_u, hold_v))
+                trying = np.arange(len(active))
             new_sd, new_r = sd, r
             for halving in range(30):
                 if halving == 5:
@@ -1723,6 +2025,7 @@ class _SurfaceQueries:
                 better = c_d2 <= dist2[at] + 1e-13 * (1.0 + dist2[at])   # roundoff slack
                 if halving == 0 and better.all():      # the usual case: every full step improved
                     u[at], v[at], dist2[at], pos[at] = cu, cv_, c_d2, c_sd[0, 0]
+                    partials[0, at], partials[1, at] = c_sd[1, 0], c_sd[0, 1]
                     new_sd, new_r = c_sd, c_r
                     trying = trying[:0]
                     break
@@ -1732,6 +2035,7 @@ class _SurfaceQueries:
                 u[active[ok]], v[active[ok]] = cu[better], cv_[better]
                 dist2[active[ok]] = c_d2[better]
                 pos[active[ok]] = c_sd[0, 0][better]
+                partials[0, active[ok]], partials[1, active[ok]] = c_sd[1, 0][better], c_sd[0, 1][better]
                 new_sd[:, :, ok] = c_sd[:, :, better]
                 new_r[ok] = c_r[better]
                 trying = trying[~better]
@@ -1739,17 +2043,17 @@ class _SurfaceQueries:
                     break
                 du[trying] *= 0.5
                 dv[trying] *= 0.5
-            # Converged: the step just taken was below 1e-7 of the domain — Newton converges
-            # quadratically, so the parameter is then off by ~(1e-7)² — or nothing improved.
-            moved = (np.abs(du) > 1e-7 * (uhi - ulo)) | (np.abs(dv) > 1e-7 * (vhi - vlo))
+            moved = (np.abs(du) > tol_u) | (np.abs(dv) > tol_v)
             moved[trying] = False
+            # a point reaching the query (distance ~0) is done: no further step can improve it
+            moved &= dist2[active] > self.on_surface2
             converged[active[~moved]] = True
             active, sd, r = active[moved], new_sd[:, :, moved], new_r[moved]
-        return u, v, pos, dist2, converged
+        return u, v, pos, dist2, converged, partials
 
     # ---- searches
     def full_search(self, idx):
-        """Global search for queries ``idx``: (u, v, pos, dist²).
+        """Global search for queries ``idx``: (u, v, pos, dist², partials (2, n, d)).
 
         Newton from the nearest grid sample; then, for every cell that may hold a closer
         point (:meth:`doubtful_cells`: its bounds come nearer than the result and it may hold
@@ -1759,10 +2063,31 @@ class _SurfaceQueries:
         """
         gu, gv, d2 = self.grid(idx)
         best = np.argmin(d2, axis=-1)
-        u, v, pos, dist2, converged = self.newton(idx, gu[best], gv[best])
+        first = None
+        if self.grid_partials is not None:      # a constant surface: its samples' partials
+            sd = self.grid_partials[:, :, best]
+            r = sd[0, 0] - self.q[idx]
+            first = sd, r, np.einsum("nd,nd->n", r, r)
+        u, v, pos, dist2, converged, partials = self.newton(idx, gu[best], gv[best], first=first)
         nu, nv = len(self.bu) - 1, len(self.bv) - 1
-        if nu * nv == 1:
-            return u, v, pos, dist2
+        # Results on the surface (distance ~0) are global minima: only the others need bounds.
+        off = np.flatnonzero(dist2 > self.on_surface2)
+        if nu * nv == 1 or not len(off):
+            return u, v, pos, dist2, partials
+        if len(off) < len(idx):
+            sub = self.full_search_off(idx[off], u[off], v[off], pos[off], dist2[off], converged[off],
+                                       partials[:, off], gu, gv, d2[off])
+            for out, part in zip((u, v, pos, dist2), sub):
+                out[off] = part
+            partials[:, off] = sub[4]
+            return u, v, pos, dist2, partials
+        return self.full_search_off(idx, u, v, pos, dist2, converged, partials, gu, gv, d2)
+
+    def full_search_off(self, idx, u, v, pos, dist2, converged, partials, gu, gv, d2):
+        """The restarts of :meth:`full_search` for results (u, v, pos, dist², converged,
+        partials) of queries ``idx`` off the surface, from the sample grid (gu, gv (K,),
+        squared distances d2 (n, K)); the arrays are updated in place and returned."""
+        nu, nv = len(self.bu) - 1, len(self.bv) - 1
         # Best first: each round takes, for every query still in doubt, the unvisited doubtful
         # cell whose bound comes nearest and runs Newton from the cell's nearest sample, until
         # no unvisited doubtful cell's bound comes nearer than the result (the result only
@@ -1790,45 +2115,65 @@ class _SurfaceQueries:
                 pu, pv = np.divmod(cells, nv)
                 cell = (self.bu[pu], self.bu[pu + 1], self.bv[pv], self.bv[pv + 1])
                 if inside:
-                    cu, cv_, cpos, cd2, _ = self.newton(idx[rows], 0.5 * (cell[0] + cell[1]),
-                                                        0.5 * (cell[2] + cell[3]), cell=cell)
+                    cu, cv_, cpos, cd2, _, cpart = self.newton(idx[rows], 0.5 * (cell[0] + cell[1]),
+                                                               0.5 * (cell[2] + cell[3]), cell=cell)
                 else:
                     start = np.argmin(np.where(member[cells], d2[rows], np.inf), axis=1)
-                    cu, cv_, cpos, cd2, _ = self.newton(idx[rows], gu[start], gv[start])
+                    cu, cv_, cpos, cd2, _, cpart = self.newton(idx[rows], gu[start], gv[start])
                 better = cd2 < dist2[rows]
                 take = rows[better]
                 u[take], v[take], pos[take], dist2[take] = cu[better], cv_[better], cpos[better], cd2[better]
-        return u, v, pos, dist2
+                partials[:, take] = cpart[:, better]
+        return u, v, pos, dist2, partials
 
     def warm_search(self, u0, v0):
         """Newton from a guess for every query; the full search only where the guess's result
         did not converge or some other patch's box comes nearer than it (so the result is
-        never farther than the full search's). Returns (u, v, pos, dist², n_fallback)."""
+        never farther than the full search's). Returns (u, v, pos, dist², partials (2, n, d),
+        n_fallback)."""
         everyone = np.arange(len(self.q))
-        u, v, pos, dist2, converged = self.newton(everyone, u0, v0)
+        u, v, pos, dist2, converged, partials = self.newton(everyone, u0, v0)
         dist = np.sqrt(dist2)
         # A query on the surface (distance ~0: a rider on the ribbon) needs no bound.
-        check = np.flatnonzero(converged & (dist > 1e-10 * (1.0 + dist)))
+        check = np.flatnonzero(converged & (dist2 > self.on_surface2))
         doubt = ~converged
         if len(check):
             doubt[check] = self.could_be_closer(check, u[check], v[check], pos[check], dist[check],
                                                 np.ones(len(check), dtype=bool)).any(axis=1)
         redo = np.flatnonzero(doubt)
         if len(redo):
-            fu, fv, fpos, fd2 = self.full_search(redo)
+            fu, fv, fpos, fd2, fpart = self.full_search(redo)
             better = fd2 < dist2[redo]
             take = redo[better]
             u[take], v[take], pos[take], dist2[take] = fu[better], fv[better], fpos[better], fd2[better]
-        return u, v, pos, dist2, len(redo)
+            partials[:, take] = fpart[:, better]
+        return u, v, pos, dist2, partials, len(redo)
+
+
+def interpolate_strided(samples, stride: int, count: int) -> np.ndarray:
+    """(count,) values at frames 0 … count−1 of the Catmull–Rom spline through ``samples``
+    (S ≥ 2,) solved at frames 0, stride, 2·stride, … (ends extended linearly; held after the
+    last sample): warm-start parameters for the frames between a few solved ones. Exact for
+    linear motion; error ~stride³ for smooth motion (linear interpolation's: ~stride²)."""
+    samples = np.asarray(samples, dtype=np.float64)
+    f = np.arange(count)
+    last = len(samples) - 1
+    i = np.minimum(f // stride, last)
+    t = np.where(f // stride < last, (f - i * stride) / stride, 0.0)
+    ext = np.concatenate([[2.0 * samples[0] - samples[1]], samples, 2 * [2.0 * samples[-1] - samples[-2]]])
+    p0, p1, p2, p3 = ext[i], ext[i + 1], ext[i + 2], ext[i + 3]
+    return p1 + 0.5 * t * ((p2 - p0) + t * ((2.0 * p0 - 5.0 * p1 + 4.0 * p2 - p3) + t * (3.0 * (p1 - p2) + p3 - p0)))
 
 
 def closest_point_on_surface(cvs, knots_u, knots_v, degree_u: int, degree_v: int, points,
                              weights=None, periodic_u: bool = False, periodic_v: bool = False,
-                             samples_per_span: int = 4, iterations: int = 20, guess=None):
+                             samples_per_span: int = 4, iterations: int = 20, guess=None,
+                             partials: bool = False):
     """Closest point on a surface to query points.
 
     ``cvs`` (..., n_u, n_v, d), ``points`` (..., d). Returns ``(u, v, position (..., d),
-    distance)``.
+    distance)``, and with ``partials`` also ``(S_u, S_v)`` (..., d) each at the result (the
+    closest point's tangents, from the solve: no second evaluation for its normal).
 
     Newton: a projected 2-D Newton step on the gradient of ½|S − q|² (Hessian
     [[S_u·S_u + S_uu·r, S_u·S_v + S_uv·r], …]) runs for all unconverged queries at once,
@@ -1850,9 +2195,14 @@ def closest_point_on_surface(cvs, knots_u, knots_v, degree_u: int, degree_v: int
 
     ``guess`` = (u0, v0), arrays broadcasting against the queries' leading axes: Newton
     starts there for every query (no grid), and only the queries whose result did not
-    converge, or that some other cell's bound comes nearer than, get the global search
-    (a query on the surface, distance ~0, needs no bound). The result is never farther
-    than the global search's.
+    converge, or that some other cell's bound comes nearer than, get the global search.
+    The result is never farther than the global search's.
+
+    Shortcuts that keep the result: a point within 1e-11 of the surface's coordinate scale
+    from its query (a rider on the surface) is the global minimum up to that roundoff, so it
+    takes no further step and no bound, in the global search as after a guess; and a Newton
+    step below 1e-6 of the domain (converged: the parameter is then off by ~1e-12) is taken
+    on the second-order Taylor expansion already at hand instead of a new evaluation.
     """
     cvs = np.asarray(cvs, dtype=np.float64)
     q0 = np.asarray(points, dtype=np.float64)
@@ -1864,12 +2214,15 @@ def closest_point_on_surface(cvs, knots_u, knots_v, degree_u: int, degree_v: int
     search = _SurfaceQueries(cv, w, q, knots_u, knots_v, int(degree_u), int(degree_v), periodic_u, periodic_v,
                              samples_per_span, iterations)
     if guess is None:
-        u, v, pos, dist2 = search.full_search(np.arange(len(q)))
+        u, v, pos, dist2, part = search.full_search(np.arange(len(q)))
     else:
         u0 = np.broadcast_to(np.asarray(guess[0], dtype=np.float64), lead).reshape(-1)
         v0 = np.broadcast_to(np.asarray(guess[1], dtype=np.float64), lead).reshape(-1)
-        u, v, pos, dist2, _ = search.warm_search(u0, v0)
-    return u.reshape(lead), v.reshape(lead), pos.reshape(lead + q.shape[-1:]), np.sqrt(dist2).reshape(lead)
+        u, v, pos, dist2, part, _ = search.warm_search(u0, v0)
+    out = (u.reshape(lead), v.reshape(lead), pos.reshape(lead + q.shape[-1:]), np.sqrt(dist2).reshape(lead))
+    if partials:
+        out += (part[0].reshape(lead + q.shape[-1:]), part[1].reshape(lead + q.shape[-1:]))
+    return out
 
 
 def closest_point_on_triangles(points, a, b, c):

@@ -211,3 +211,44 @@ def test_periodic_curve_weights_on_unique_cvs():
     assert isinstance(out, NurbsCurveData) and out.n_cvs == 9
     np.testing.assert_allclose(out.cvs[6:], out.cvs[:3])              # the repeated CVs follow their originals
     np.testing.assert_allclose(out.cvs[3:6, 2], 1.0)
+
+
+def test_constant_points_under_animated_joints_match_reference_lbs():
+    """The constant-points path (one (F, 16) @ (16, P·3) product per animated influence)
+    equals LBS written out point by point, with bind pre-matrices, a geomMatrix, an unset
+    influence index, a point nobody weighs, unnormalized weights and an animated envelope;
+    and equals the general path (the same points animated)."""
+    rng = np.random.default_rng(4)
+    frames = 25
+    w = rng.uniform(0, 1, (5, 4))
+    w[:, 2] = 0.0                                   # matrix[2] is never connected (identity)
+    w[3] = 0.0                                      # a point nobody weighs keeps its position
+    g = skinned_curve_graph(weights=w)
+    g.create_node("transform", "ctl3")
+    g.connect("ctl3.worldMatrix", "skin.matrix[3]")
+    g.disconnect("ctl2.worldMatrix", "skin.matrix[2]")
+    pre3 = trans([0.3, -1, 0.2]) @ rot_z(0.4)
+    g.set_attr("skin.bindPreMatrix[3]", pre3)
+    geom = trans([0.1, 0.2, -0.3]) @ rot_z(-0.2)
+    g.set_attr("skin.geomMatrix", geom)
+    g.set_attr("skin.normalizeWeights", "none")
+    inputs = {"ctl1.rotateZ": rng.uniform(-90, 90, frames), "ctl3.translate": rng.normal(size=(frames, 3)),
+              "skin.envelope": rng.uniform(0, 1, frames)}
+    g.create_node("curveInfo", "ci")
+    g.connect("crv.local", "ci.inputCurve")
+    plugs = [f"ci.controlPoints[{i}]" for i in range(5)]
+    out = g.evaluate(plugs, inputs)
+    out = np.stack([out[p] for p in plugs], axis=1)                 # (F, 5, 3)
+    pres = [np.linalg.inv(BIND[0]), np.linalg.inv(BIND[1]), np.eye(4), pre3]
+    for f in (0, 11, 24):
+        mats = [trans([0, 0, 0]), trans([0, 2, 0]) @ rot_z(np.radians(inputs["ctl1.rotateZ"][f])), np.eye(4),
+                trans(inputs["ctl3.translate"][f])]
+        skinned = lbs(SPINE, [m @ p @ geom for m, p in zip(mats, pres)], w)
+        skinned[3] = SPINE[3]
+        expect = SPINE + inputs["skin.envelope"][f] * (skinned - SPINE)
+        np.testing.assert_allclose(out[f], expect, atol=1e-12)
+    # The general path (animated input points, here all equal to the rest points) agrees.
+    moving = {f"orig.controlPoints[{i}]": np.broadcast_to(p, (frames, 3)) for i, p in enumerate(SPINE)}
+    general = g.evaluate(plugs, {**inputs, **moving})
+    general = np.stack([general[p] for p in plugs], axis=1)
+    np.testing.assert_allclose(general, out, atol=1e-12)

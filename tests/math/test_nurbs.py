@@ -691,3 +691,97 @@ def test_batched_inversion_reads_the_next_span_at_a_break():
     s_u = s0 + speed[:, :3] @ (0.5 * w) * (start - u0)
     expected = np.clip(start - (s_u - target) / speed[:, 3], u0, u1)
     np.testing.assert_allclose(nb.u_at_arc_length(table, target, 1), expected, rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("rational", [False, True])
+def test_one_parameter_on_an_animated_curve_matches_frame_by_frame(rational):
+    """A single (constant) parameter on animated control points (a constant basis row weighing
+    CV planes) gives each frame's point and derivatives as evaluating that frame alone."""
+    rng = np.random.default_rng(21)
+    cvs, kn = _animated_curves(rng, 9, 6, 3)
+    w = rng.uniform(0.5, 2.0, (9, 6)) if rational else None
+    for u in (0.0, 1.7, 3.0):
+        got = nb.curve_derivatives(cvs, kn, 3, u, 2, w)
+        assert got.shape == (3, 9, 3)
+        for f in (0, 4, 8):
+            one = nb.curve_derivatives(cvs[f], kn, 3, np.array([u]), 2, None if w is None else w[f])[:, 0]
+            np.testing.assert_allclose(got[:, f], one, rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("rational", [False, True])
+def test_surface_at_one_fixed_parameter_matches_the_general_evaluation(rational):
+    """A constant surface queried along an isoparm (u or v a single value: the isoparm curve
+    evaluated by span polynomials) gives the same partials as the general gather path
+    (both parameters per query)."""
+    rng = np.random.default_rng(22)
+    cvs = rng.normal(size=(4, 6, 3))
+    ku, kv = nb.uniform_maya_knots(4, 2), [0, 0, 0, 1, 1.5, 3, 3, 3]
+    w = rng.uniform(0.5, 2.0, (4, 6)) if rational else None
+    vs = np.r_[rng.uniform(0, 3, 20), 0.0, 1.0, 3.0]
+    us = np.r_[rng.uniform(0, 2, 20), 0.0, 1.0, 2.0]
+    for u0 in (0.0, 0.7, 2.0):
+        got = nb.surface_derivatives(cvs, ku, kv, 2, 3, u0, vs, 2, w)
+        ref = nb.surface_derivatives(cvs, ku, kv, 2, 3, np.full(vs.shape, u0), vs, 2, w)
+        np.testing.assert_allclose(got, ref, rtol=0, atol=1e-10)
+    for v0 in (0.0, 1.2, 3.0):
+        got = nb.surface_derivatives(cvs, ku, kv, 2, 3, us, v0, 2, w)
+        ref = nb.surface_derivatives(cvs, ku, kv, 2, 3, us, np.full(us.shape, v0), 2, w)
+        np.testing.assert_allclose(got, ref, rtol=0, atol=1e-10)
+    assert nb.surface_derivatives(cvs, ku, kv, 2, 3, 0.5, 0.5, 1, w).shape == (2, 2, 3)
+
+
+@pytest.mark.parametrize("degree, knots", [(1, None), (2, None), (3, None), (5, None),
+                                           (3, [0, 0, 0, 1, 1, 1, 2, 3, 3, 3])])  # C0 break at u = 1
+def test_one_parameter_per_frame_by_span_polynomials_matches_frame_by_frame(degree, knots):
+    """An animated curve evaluated at one parameter per frame (per-frame span polynomials,
+    Horner on frames) gives each frame's point and derivatives as that frame alone (basis
+    recursion), on breaks and domain ends too."""
+    rng = np.random.default_rng(23)
+    n = len(knots) - degree + 1 if knots is not None else 7
+    cvs, kn = _animated_curves(rng, 90, n, degree, knots)
+    lo, hi = nb.knot_domain(kn, degree)
+    u = rng.uniform(lo - 0.2, hi + 0.2, 90)
+    u[:3] = [lo, hi, 1.0]
+    got = nb.curve_derivatives(cvs, kn, degree, u, 3)
+    planes = nb.span_coefficient_planes(cvs, kn, degree)
+    np.testing.assert_array_equal(nb.curve_derivatives(cvs, kn, degree, u, 3, span_planes=planes), got)
+    for f in range(0, 90, 7):
+        one = nb.basis_function_derivatives(np.clip(u[f], lo, hi), kn, degree, 3) @ cvs[f]   # Cox–de Boor
+        np.testing.assert_allclose(got[:, f], one, rtol=1e-12, atol=1e-10)
+
+
+def test_arc_length_table_from_span_planes_matches_the_control_points():
+    """An animated table built from the curve's span polynomials (C' differentiated from C's
+    per-frame coefficients) equals the one built from the control points, cusp included."""
+    rng = np.random.default_rng(24)
+    cvs, kn = _animated_curves(rng, 70, 7, 3)
+    cvs[5, 2:5] = cvs[5, 3]                                      # C' vanishes inside the curve
+    planes = nb.span_coefficient_planes(cvs, kn, 3)
+    a = nb.arc_length_table(cvs, kn, 3, 4)
+    b = nb.arc_length_table(cvs, kn, 3, 4, span_planes=planes)
+    np.testing.assert_allclose(b.s, a.s, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(b.speed, a.speed, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(nb.u_at_fraction(b, np.linspace(0, 1, 70), 1),
+                               nb.u_at_fraction(a, np.linspace(0, 1, 70), 1), rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("frames", [None, 80])
+def test_arc_length_table_across_a_derivative_jump_vs_dense_polyline(frames):
+    """A C0 break (triple knot) where C' jumps: the table's cumulative length at every sample
+    (the piece ending on the break integrates up to the left limit of |C'|) matches dense
+    polylines, for a constant curve and an animated one (per-span |C'|² polynomials)."""
+    rng = np.random.default_rng(25)
+    kn = np.array([0, 0, 0, 1, 1, 1, 2, 3, 3, 3.0])
+    cvs = np.array([[0, 0, 0], [1, 2, 0], [2, 0, 1], [3, 0, 0], [3, 3, 0], [5, 3, 1], [6, 0, 0], [7, 1, 0.0]])
+    batch = cvs if frames is None else cvs + rng.normal(scale=0.2, size=(frames, 8, 3))
+    table = nb.arc_length_table(batch, kn, 3, 4)
+    for f in ((None,) if frames is None else (0, 41, 79)):
+        one = batch if f is None else batch[f]
+        d1 = nb.curve_derivative(one, kn, 3, np.array([1 - 1e-9, 1.0]))
+        assert np.linalg.norm(d1[0] - d1[1]) > 1.0                   # C' really jumps at u = 1
+        dense_u = np.unique(np.r_[np.linspace(0, 3, 150001), table.u])
+        pts = nb.curve_point(one, kn, 3, dense_u)
+        run = np.r_[0, np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=-1))]
+        ref = run[np.searchsorted(dense_u, table.u)]
+        got = table.s if f is None else table.s[f]
+        np.testing.assert_allclose(got, ref, rtol=0, atol=1e-7 * ref[-1])

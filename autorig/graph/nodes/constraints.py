@@ -1240,8 +1240,9 @@ def surface_normal_at_closest(geometry, points, plug: str = "target.targetGeomet
 
     if isinstance(geometry, NurbsSurfaceData):
         # Frames of one evaluation chunk are consecutive: warm-started from a few global solves.
-        u, v, _, _ = geometry.closest_point_coherent(points)
-        return geometry.normal(u, v)
+        # The solve's own S_u, S_v give the normal (no second evaluation of the surface).
+        u, v, _, _, s_u, s_v = geometry.closest_point_coherent(points, partials=True)
+        return geometry.normal(u, v, (s_u, s_v))
     if isinstance(geometry, MeshData):
         return geometry.closest_point(points)["normal"]
     raise GraphError(f"{plug} must be a nurbsSurface or a mesh for normalConstraint, "

@@ -33,8 +33,22 @@ def _stack_points(elements, plug: str) -> np.ndarray:
     if indices != list(range(len(indices))):
         missing = sorted(set(range(max(indices) + 1)) - set(indices)) if indices else []
         raise GraphError(f"{plug}: control points must be numbered 0..n-1 without gaps; missing {missing[:5]}")
-    values = np.broadcast_arrays(*(np.asarray(v, dtype=np.float64) for _, v in elements))
-    return np.stack(values, axis=-2)
+    values = [np.asarray(v, dtype=np.float64) for _, v in elements]
+    row = np.zeros((len(values), 3))
+    for i, v in enumerate(values):
+        if v.ndim == 1:
+            row[i] = v
+    lead = np.broadcast_shapes(*(v.shape for v in values))[:-1]
+    if not lead:
+        return row
+    # One broadcast fill of the constant points' pattern, then the animated points' slots
+    # (filling constants slot by slot would stream the frames once per point).
+    out = np.empty(lead + row.shape)
+    out[...] = row
+    for i, v in enumerate(values):
+        if v.ndim > 1:
+            out[..., i, :] = v
+    return out
 
 
 def _constant_int(value, plug: str) -> int:
@@ -243,16 +257,30 @@ class PointOnCurveInfo(NodeType):
         u = np.asarray(inp["parameter"], dtype=np.float64)
         u = np.where(inp["turnOnPercentage"], curve.percentage_to_parameter(np.clip(u, 0, 1)), u)
         u = curve.parameter(u)
-        pos, d1, d2, t = _curve_frame_quantities(curve, u)
-        normal = _principal_normal(d1, d2, t)
-        n_hat = normalize(normal)
-        speed2 = np.sum(d1 * d1, axis=-1)
-        k_len = np.linalg.norm(normal, axis=-1)                 # = κ·|C'|²
-        curved = k_len > 1e-12 * np.maximum(speed2, 1.0)
-        radius = np.where(curved, speed2 / np.where(curved, k_len, 1.0), 0.0)
-        return {"position": pos, "tangent": d1, "normalizedTangent": t, "normal": normal,
-                "normalizedNormal": n_hat, "curvatureRadius": radius,
-                "curvatureCenter": pos + n_hat * radius[..., None]}
+        # Outputs are computed on first read: a position alone needs no derivatives.
+        memo = {}
+
+        def frame():
+            if "frame" not in memo:
+                pos, d1, d2, t = _curve_frame_quantities(curve, u)
+                normal = _principal_normal(d1, d2, t)
+                memo["frame"] = pos, d1, t, normal, normalize(normal)
+            return memo["frame"]
+
+        def curvature():
+            if "curvature" not in memo:
+                pos, d1, _, normal, n_hat = frame()
+                speed2 = np.einsum("...i,...i->...", d1, d1)
+                k_len = np.sqrt(np.einsum("...i,...i->...", normal, normal))   # = κ·|C'|²
+                curved = k_len > 1e-12 * np.maximum(speed2, 1.0)
+                radius = np.where(curved, speed2 / np.where(curved, k_len, 1.0), 0.0)
+                memo["curvature"] = radius, pos + n_hat * radius[..., None]
+            return memo["curvature"]
+
+        return {"position": lambda: frame()[0] if "frame" in memo else curve.point(u),
+                "tangent": lambda: frame()[1], "normalizedTangent": lambda: frame()[2],
+                "normal": lambda: frame()[3], "normalizedNormal": lambda: frame()[4],
+                "curvatureRadius": lambda: curvature()[0], "curvatureCenter": lambda: curvature()[1]}
 
 
 @register_node
@@ -284,10 +312,11 @@ class PointOnSurfaceInfo(NodeType):
         pct = inp["turnOnPercentage"]
         u, v = np.where(pct, pu, u), np.where(pct, pv, v)
         d = surface.derivatives(u, v, 1)
-        return {"position": d[0, 0], "normal": np.cross(d[1, 0], d[0, 1]),
-                "normalizedNormal": surface.normal(u, v, (d[1, 0], d[0, 1])),
+        # Derived outputs are computed on first read.
+        return {"position": d[0, 0], "normal": lambda: np.cross(d[1, 0], d[0, 1]),
+                "normalizedNormal": lambda: surface.normal(u, v, (d[1, 0], d[0, 1])),
                 "tangentU": d[1, 0], "tangentV": d[0, 1],
-                "normalizedTangentU": normalize(d[1, 0]), "normalizedTangentV": normalize(d[0, 1])}
+                "normalizedTangentU": lambda: normalize(d[1, 0]), "normalizedTangentV": lambda: normalize(d[0, 1])}
 
 
 @register_node
@@ -329,8 +358,9 @@ class ClosestPointOnMesh(NodeType):
     ``parameterV`` (interpolated uv), ``closestFaceIndex`` (triangle index),
     ``closestVertexIndex`` (the face corner nearest the result).
 
-    A rigid or uniformly scaled ``inputMatrix`` moves the query into mesh space, so a
-    constant mesh keeps its k-d tree even when the matrix animates.
+    Exact (see :meth:`MeshData.closest_point`). A rigid or uniformly scaled ``inputMatrix``
+    moves the query into mesh space, so a constant mesh keeps its search grid even when the
+    matrix animates.
     """
 
     type_name = "closestPointOnMesh"
@@ -448,14 +478,20 @@ class MotionPath(NodeType):
             lead = np.broadcast_shapes(pos.shape[:-1], follow.shape)
             return {"allCoordinates": pos, "rotate": np.zeros(lead + (3,)),
                     "orientMatrix": np.broadcast_to(np.eye(4), lead + (4, 4)).copy()}
-        d = curve.derivatives(u, 2)
+        # C'' only for the curve's normal as up vector and for banking.
+        curvature = _constant_int(inp["worldUpType"], f"{name}.worldUpType") == 4 or np.any(inp["bank"])
+        d = curve.derivatives(u, 2 if curvature else 1)
         rot = self._frame(curve, u, d, inp)
         if follow.ndim:
             rot = np.where(follow[..., None, None], rot, np.eye(3))
-        m = np.zeros(rot.shape[:-2] + (4, 4))
-        m[..., :3, :3] = rot
-        m[..., 3, 3] = 1.0
-        return {"allCoordinates": d[0], "orientMatrix": m,
+
+        def orient_matrix():
+            m = np.zeros(rot.shape[:-2] + (4, 4))
+            m[..., :3, :3] = rot
+            m[..., 3, 3] = 1.0
+            return m
+
+        return {"allCoordinates": d[0], "orientMatrix": orient_matrix,
                 "rotate": matrix_to_euler(rot, np.asarray(inp["rotateOrder"]))}
 
     @staticmethod

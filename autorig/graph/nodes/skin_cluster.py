@@ -97,19 +97,9 @@ class SkinCluster(NodeType):
         name = inp.node
         influences = dict(inp.multi("matrix"))
         n_inf = max(influences, default=-1) + 1
-        pre = dict(inp.multi("bindPreMatrix"))
         eye = np.eye(4)
-        # Skinning matrices S_i = matrix[i] · bindPreMatrix[i] · geomMatrix: (…, J, 4, 4).
-        mats = np.stack(np.broadcast_arrays(*(influences.get(i, eye) for i in range(n_inf)))) if n_inf else None
-        pres = np.stack(np.broadcast_arrays(*(pre.get(i, eye) for i in range(n_inf)))) if n_inf else None
-        if mats is not None:
-            mats = np.moveaxis(mats, 0, -3)
-            pres = np.moveaxis(pres, 0, -3)
-            geom = np.asarray(inp["geomMatrix"], dtype=np.float64)
-            if not (geom.ndim == 2 and np.array_equal(geom, eye)):
-                pres = pres @ geom[..., None, :, :]
-            # Only the top three rows of S_i are needed (the bottom row is 0 0 0 1).
-            skin = mats[..., :3, :] @ pres
+        mats = [np.asarray(influences.get(i, eye), dtype=np.float64) for i in range(n_inf)]
+        pres = _bind_pre_matrices(dict(inp.multi("bindPreMatrix")), n_inf, np.asarray(inp["geomMatrix"], float))
         envelope = np.asarray(inp["envelope"], dtype=np.float64)
         normalize = int(np.asarray(inp["normalizeWeights"]).reshape(-1)[0]) != 0
         outputs = {}
@@ -118,34 +108,94 @@ class SkinCluster(NodeType):
             geom = as_geometry(element["inputGeometry"], f"{name}.input[{k}].inputGeometry")
             if geom is None:
                 continue
-            points = _points_of(geom)
-            if mats is None:
+            if not n_inf:
                 outputs[k] = geom
                 continue
+            points = _points_of(geom)
             w = _weight_matrix(weight_elements, points.shape[-2], n_inf, geom, f"{name}.weightList")
-            total = w.sum(axis=1)
             if normalize:
+                total = w.sum(axis=1)
                 w = np.where(total[:, None] > 0, w / np.where(total > 0, total, 1.0)[:, None], 0.0)
-            # Blend the matrices per point first: (P, J) @ (…, J, 12) → (…, P, 3, 4), then
-            # apply each point's blended matrix to it (cheaper than moving every point by
-            # every influence).
-            # Points-first layout makes the blend a single (P, J) @ (J, frames·12) product.
-            lead = skin.shape[:-3]
-            n_pts = w.shape[0]
-            top = np.moveaxis(skin.reshape(lead + (n_inf, 12)), -2, 0).reshape(n_inf, -1)
-            blended = (w @ top).reshape((n_pts,) + lead + (3, 4))                 # (P, …, 3, 4)
-            p_t = np.moveaxis(points, -2, 0)                                       # (P, …, 3)
-            pad = len(lead) - (p_t.ndim - 2)
-            if pad > 0:
-                p_t = p_t.reshape((n_pts,) + (1,) * pad + p_t.shape[1:])
-            elif pad < 0:
-                blended = blended.reshape((n_pts,) + (1,) * -pad + blended.shape[1:])
-            p_t = p_t[..., None, :]                                                # (P, …, 1, 3)
-            deformed_t = (blended[..., 3] + blended[..., 0] * p_t[..., 0] + blended[..., 1] * p_t[..., 1]
-                          + blended[..., 2] * p_t[..., 2])                           # (P, …, 3)
-            deformed = np.moveaxis(deformed_t, 0, -2)
-            # A point no influence weighs (Σw = 0) keeps its input position.
-            deformed = np.where((w.sum(axis=1) > 0)[:, None], deformed, points)
-            result = points + envelope[..., None, None] * (deformed - points)
+            if points.ndim == 2 and pres.ndim == 3 and all(m.ndim in (2, 3) for m in mats):
+                deformed = _skin_fixed_points(mats, pres, w, points)
+            else:
+                deformed = _skin_blended_matrices(mats, pres, w, points)
+            if envelope.ndim == 0 and envelope == 1.0:
+                result = deformed
+            else:
+                result = points + envelope[..., None, None] * (deformed - points)
             outputs[k] = _with_points(geom, result)
         return {"outputGeometry": outputs}
+
+
+def _bind_pre_matrices(pre: dict, n_inf: int, geom: np.ndarray) -> np.ndarray:
+    """bindPreMatrix[i] · geomMatrix for every influence: (…, J, 4, 4) (identity where unset)."""
+    eye = np.eye(4)
+    if not n_inf:
+        return np.zeros((0, 4, 4))
+    pres = np.moveaxis(np.stack(np.broadcast_arrays(*(np.asarray(pre.get(i, eye), float) for i in range(n_inf)))),
+                       0, -3)
+    if not (geom.ndim == 2 and np.array_equal(geom, np.eye(4))):
+        pres = pres @ geom[..., None, :, :]
+    return pres
+
+
+def _skin_fixed_points(mats: list, pres: np.ndarray, w: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """LBS of constant points (P, 3) with constant bind matrices ``pres`` (J, 4, 4) under
+    influence matrices ``mats`` [(4, 4) or (F, 4, 4)]: (P, 3) or (F, P, 3).
+
+    Each point's bind-space position under influence i, ``q_ip = pres[i] · p``, is constant,
+    so ``p' = Σ_i w_pi · M_i · q_ip`` is linear in the entries of M_i: one
+    (F, 16) @ (16, P·3) product per animated influence with a constant (16, P·3) matrix
+    ``K_i[4r + c, 3p + r] = w_pi · q_ip[c]``; constant influences add a constant.
+    A point no influence weighs keeps its position.
+    """
+    n_pts = len(points)
+    q = np.einsum("jab,pb->jpa", pres, np.c_[points, np.ones(n_pts)])        # (J, P, 4)
+    rows = np.arange(3)
+    constant = np.where((w.sum(axis=1) > 0)[:, None], 0.0, points).reshape(-1)  # (P·3,)
+    animated = None
+    for i, m in enumerate(mats):
+        if not np.any(w[:, i]):
+            continue
+        k = np.zeros((4, 4, n_pts, 3))                                       # [r, c, p, r']
+        k[rows, :, :, rows] = (w[:, i, None] * q[i]).T                       # r = r': (c, P) per row
+        k = k.reshape(16, n_pts * 3)
+        if m.ndim == 2:
+            constant = constant + m.reshape(16) @ k
+        elif animated is None:
+            animated = m.reshape(len(m), 16) @ k
+        else:
+            animated += m.reshape(len(m), 16) @ k
+    if animated is None:
+        return constant.reshape(n_pts, 3)
+    animated += constant
+    return animated.reshape(len(animated), n_pts, 3)
+
+
+def _skin_blended_matrices(mats: list, pres: np.ndarray, w: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """General LBS (animated points or bind matrices): blend the skinning matrices
+    S_i = matrix[i] · bindPreMatrix[i] · geomMatrix per point, then apply each point's blended
+    matrix to it: (…, P, 3). A point no influence weighs keeps its position."""
+    n_inf = len(mats)
+    stacked = np.moveaxis(np.stack(np.broadcast_arrays(*mats)), 0, -3)         # (…, J, 4, 4)
+    # Only the top three rows of S_i are needed (the bottom row is 0 0 0 1).
+    skin = stacked[..., :3, :] @ pres
+    # Blend the matrices per point first: (P, J) @ (…, J, 12) → (…, P, 3, 4), then
+    # apply each point's blended matrix to it (cheaper than moving every point by
+    # every influence). Points-first layout makes the blend a single (P, J) @ (J, frames·12) product.
+    lead = skin.shape[:-3]
+    n_pts = w.shape[0]
+    top = np.moveaxis(skin.reshape(lead + (n_inf, 12)), -2, 0).reshape(n_inf, -1)
+    blended = (w @ top).reshape((n_pts,) + lead + (3, 4))                     # (P, …, 3, 4)
+    p_t = np.moveaxis(points, -2, 0)                                           # (P, …, 3)
+    pad = len(lead) - (p_t.ndim - 2)
+    if pad > 0:
+        p_t = p_t.reshape((n_pts,) + (1,) * pad + p_t.shape[1:])
+    elif pad < 0:
+        blended = blended.reshape((n_pts,) + (1,) * -pad + blended.shape[1:])
+    p_t = p_t[..., None, :]                                                    # (P, …, 1, 3)
+    deformed_t = (blended[..., 3] + blended[..., 0] * p_t[..., 0] + blended[..., 1] * p_t[..., 1]
+                  + blended[..., 2] * p_t[..., 2])                               # (P, …, 3)
+    deformed = np.moveaxis(deformed_t, 0, -2)
+    return np.where((w.sum(axis=1) > 0)[:, None], deformed, points)
