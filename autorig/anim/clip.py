@@ -23,6 +23,7 @@ Every problem in a clip file is reported at once as ``FILE:LINE:COL: path: messa
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 from pathlib import Path
@@ -205,10 +206,15 @@ class ClipSampler:
         self.curves: list[tuple[object, list, bool]] = []
         for name, keyed in clip.channels.items():
             target = channels[name]
-            times = np.array([k[0] for k in keyed.keys], dtype=np.float64)
-            values = np.array([k[1] if isinstance(k[1], list) else [k[1]] for k in keyed.keys], dtype=np.float64)
+            times, values = _key_arrays(keyed.keys)
             curves = [AnimCurve.from_keys(times, values[:, c], keyed.interp) for c in range(values.shape[1])]
             self.curves.append((target, curves, bool(target.shape)))
+
+    def restricted(self, keep) -> "ClipSampler":
+        """The same curves for only the graph plugs for which ``keep(plug)`` is true (no rebuild)."""
+        sampler = object.__new__(type(self))
+        sampler.curves = [entry for entry in self.curves if keep(entry[0].plug)]
+        return sampler
 
     def __call__(self, frames) -> dict[str, np.ndarray]:
         query = np.asarray(frames, dtype=np.float64)
@@ -221,6 +227,21 @@ class ClipSampler:
                 sampled = np.clip(sampled, target.min, target.max)
             out[target.plug] = sampled
         return out
+
+
+def _key_arrays(keys) -> tuple[np.ndarray, np.ndarray]:
+    """Key frames ``(K,)`` and values ``(K, C)`` float64 of a channel's keys ``[(frame, value), ...]``
+    (value a number, or a list of C numbers in every key). Flat iterators: on a long clip
+    ``np.array`` of a list of small lists costs more than building the curves."""
+    count = len(keys)
+    times = np.fromiter((k[0] for k in keys), dtype=np.float64, count=count)
+    width = len(keys[0][1]) if isinstance(keys[0][1], list) else None
+    if any((len(k[1]) if isinstance(k[1], list) else None) != width for k in keys):
+        raise ClipError("a channel's keys must all have the same size of value (run check_clip for where)")
+    if width is None:
+        return times, np.fromiter((k[1] for k in keys), dtype=np.float64, count=count)[:, None]
+    values = np.fromiter(itertools.chain.from_iterable(k[1] for k in keys), dtype=np.float64, count=count * width)
+    return times, values.reshape(count, width)
 
 
 def sample_clip(clip: Clip, channels: dict, frames: np.ndarray | None = None) -> dict[str, np.ndarray]:

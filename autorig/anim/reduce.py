@@ -102,7 +102,12 @@ def spread(values: np.ndarray, rotation: bool = False) -> np.ndarray:
     farther from the first than the diagonal of their bounding box. Rotations: the diagonal bounds
     the chord ``|q − q₀|``, so the angle is at most 4·asin(diagonal / 2) (tracks are sign-continuous;
     a sign flip only makes the bound looser)."""
-    diagonal = np.sqrt(np.einsum("nc,nc->n", *(2 * [np.ptp(values, axis=0)])))
+    return _spread(np.asarray(values, dtype=np.float64).transpose(2, 1, 0), rotation)
+
+
+def _spread(comps: np.ndarray, rotation: bool) -> np.ndarray:
+    """:func:`spread` of component-major tracks ``(C, N, F)`` → ``(N,)``."""
+    diagonal = np.sqrt(_sum_sq(np.ptp(comps, axis=-1)))
     if rotation:
         return 4.0 * np.arcsin(np.minimum(diagonal / 2.0, 1.0))
     return diagonal
@@ -502,21 +507,21 @@ class ReductionResult:
 class _Chunk:
     """One chunk's local TRS: the constant local matrices of every joint (its first frame),
     component-major tracks ``(C, M, F)`` of the M joints with a moving track, and which of those
-    tracks move."""
+    tracks move. Built from component-major tracks ``(C, S, F)`` of every joint."""
 
     def __init__(self, translation, rotation, scale, parents):
         kinds = (translation, rotation, scale)
-        self.spreads = [spread(v, rot) for v, rot in zip(kinds, (False, True, False))]
+        self.spreads = [_spread(v, rot) for v, rot in zip(kinds, (False, True, False))]
         moving = np.zeros(translation.shape[1], dtype=bool)
         for dev in self.spreads:
             moving |= dev > CONSTANT_EPS
         self.hierarchy = h = Hierarchy.of(parents, moving)
-        self.still = still_locals(*(v[0, h.order] for v in kinds))
-        self.tracks = [np.ascontiguousarray(np.take(v, h.moving, axis=1).transpose(2, 1, 0)) for v in kinds]
+        self.still = still_locals(*(v[:, h.order, 0].T for v in kinds))
+        self.tracks = [np.take(v, h.moving, axis=1) for v in kinds]
         #: per kind, which of the M moving joints move in it (indices into ``hierarchy.moving``)
         self.moves = [np.flatnonzero(dev[h.moving] > CONSTANT_EPS) for dev in self.spreads]
         self.turning = np.union1d(self.moves[1], self.moves[2])  # moving joints whose 3×3 part moves
-        self.frames = translation.shape[0]
+        self.frames = translation.shape[-1]
         self.local = local_columns(*self.tracks)  # (M, 4, 3, F) of the bake
 
     def world(self, local: np.ndarray | None = None) -> np.ndarray:
@@ -570,17 +575,32 @@ class _Chunk:
 def reduce_pose_tracks(translation: np.ndarray, rotation: np.ndarray, scale: np.ndarray, parents: np.ndarray,
                        tolerance: float, extent: np.ndarray | None = None,
                        vertex_tolerance: float | None = None) -> ReductionResult:
-    """Reduce one chunk of baked local TRS ``(F, S, …)`` so every joint's world position stays within
+    """:func:`reduce_pose_components` of frames-first tracks: translation ``(F, S, 3)``, rotation
+    ``(F, S, 4)``, scale ``(F, S, 3)``."""
+    return reduce_pose_components(*(np.asarray(v, dtype=np.float64).transpose(2, 1, 0)
+                                    for v in (translation, rotation, scale)),
+                                  parents, tolerance, extent, vertex_tolerance)
+
+
+def reduce_pose_components(translation: np.ndarray, rotation: np.ndarray, scale: np.ndarray, parents: np.ndarray,
+                           tolerance: float, extent: np.ndarray | None = None,
+                           vertex_tolerance: float | None = None, world: np.ndarray | None = None) -> ReductionResult:
+    """Reduce one chunk of baked local TRS, component-major: translation ``(3, S, F)``, rotation
+    ``(4, S, F)`` (unit, sign-continuous), scale ``(3, S, F)``, so every joint's world position stays within
     ``tolerance`` metres of the bake, and probe points at ``extent (S,)`` metres from each joint (how
     far the vertices it skins reach; see :func:`world_miss`) within ``vertex_tolerance`` (default
     :data:`VERTEX_TOLERANCE_FACTOR` × ``tolerance``), verified over every frame. ``tolerance <= 0``
     keeps every frame.
 
+    ``world (3, 4, S, F)``: the world pose these locals compose to, as components (``world[i, j, s]``
+    entry (i, j) of joint s's world, rows 0..2), when the caller has it (the bake does: the
+    world its locals were solved to give an engine); by default it is composed from them.
+
     Constant tracks (within :data:`CONSTANT_EPS`) keep their first and last key and are checked as
     their first value: what they play back differs from it by at most that (nanometres at a joint's
     reach).
     """
-    f, s = translation.shape[:2]
+    s, f = translation.shape[1:]
     if tolerance <= 0 or f <= 2:
         masks = [np.ones((s, f), dtype=bool)] * 3
         return _result(translation, rotation, scale, masks, 0.0)
@@ -588,7 +608,7 @@ def reduce_pose_tracks(translation: np.ndarray, rotation: np.ndarray, scale: np.
     vertex_tolerance = VERTEX_TOLERANCE_FACTOR * tolerance if vertex_tolerance is None else vertex_tolerance
     chunk = _Chunk(translation, rotation, scale, parents)
     h = chunk.hierarchy
-    exact = chunk.world()
+    exact = chunk.world() if world is None else np.take(world.transpose(2, 1, 0, 3), h.order, axis=0)
     joint_arm = np.empty(s)
     joint_arm[h.order] = np.maximum(reach(exact[:, 3], h.parents), 1e-3)
     vertex_arm = np.maximum(extent, 1e-3)
@@ -612,11 +632,11 @@ def _result(translation, rotation, scale, masks, error) -> ReductionResult:
     """Per-joint kept keys from masks ``(S, F)``."""
     def tracks(values, mask):
         joint, frames = np.divmod(np.flatnonzero(mask), mask.shape[1])   # joint after joint
-        kept = values[frames, joint]                                      # (K, C): one gather
+        kept = values[:, joint, frames].T                                 # (K, C): one gather
         ends = np.cumsum(np.count_nonzero(mask, axis=1)).tolist()
         return [ReducedTrack(frames[a:b], kept[a:b]) for a, b in zip([0] + ends[:-1], ends)]
 
-    f, s = translation.shape[:2]
+    s, f = translation.shape[1:]
     kept = sum(int(m.sum()) for m in masks)
     return ReductionResult(tracks(translation, masks[0]), tracks(rotation, masks[1]), tracks(scale, masks[2]),
                            error, 3 * f * s, kept)

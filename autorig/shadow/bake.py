@@ -1,9 +1,11 @@
 """Baking: the rig evaluated over a clip, followed by the shadow skeleton, as local TRS keys.
 
 For each chunk of frames, one batched graph evaluation gives every deform
-joint's world matrix ``(F, J, 4, 4)``; each shadow joint takes its rig joint's
-world (times its offset, for tips). Locals are solved top-down, one hierarchy
-depth at a time (:func:`engine_locals`): a joint's local is
+joint's world matrix ``(F, 4, 4)``; the chunk is then baked block by block
+(:data:`BAKE_BLOCK` frames): each shadow joint takes its rig joint's world
+(times its offset, for tips), as components ``(3, 4, S, B)``
+(:func:`shadow_world_components`). Locals are solved top-down, one hierarchy
+depth at a time (:func:`engine_locals_components`): a joint's local is
 ``inv(W_parent_engine) @ W`` decomposed into translation, rotation (unit
 quaternions, sign-continuous across frames and chunks, no Euler angles) and
 scale, where ``W_parent_engine`` is what an engine composes from the TRS already
@@ -15,8 +17,9 @@ the joint's skin extent (how far its skinned vertices reach); above
 :data:`SHEAR_SHARE` of the vertex tolerance it is a :class:`BakeError` naming
 the joint, the frame, the error and the fix. (With ``shadow.scale: leaf`` or
 ``flatten``, the default skeletons, no local needs shear.) Keys are then reduced with a world-space error
-bound (``autorig.anim.reduce``) chunk by chunk, so memory is flat in the
-clip's length.
+bound (``autorig.anim.reduce``) block by block, so memory is flat in the
+clip's length (but for the keys kept). Each step has a frames-first form for
+callers and tests (:func:`shadow_world`, :func:`local_trs`, :func:`engine_locals`).
 """
 
 from __future__ import annotations
@@ -26,14 +29,24 @@ from typing import Callable
 
 import numpy as np
 
-from autorig.anim.reduce import VERTEX_TOLERANCE_FACTOR, collapse_constant, depth, reduce_keys, reduce_pose_tracks
+from autorig.anim.reduce import VERTEX_TOLERANCE_FACTOR, collapse_constant, depth, reduce_keys, reduce_pose_components
 from autorig.errors import BakeError, Location
-from autorig.math import decompose, inverse3, quat_from_matrix, quat_make_continuous
-from autorig.shadow.skeleton import without_scale
+from autorig.math import decompose, inverse3, quat_from_matrix
+from autorig.shadow.skeleton import rotation_components
 
-#: Frames per bake chunk: bounds memory (a (1024, 66, 4, 4) float64 block is 8.7 MB, and a chunk
-#: holds a few such blocks while it is decomposed and its keys reduced).
-BAKE_CHUNK = 1024
+#: Frames per graph evaluation, at most (:func:`chunk_frames` splits a clip evenly). Each evaluation
+#: costs ~45 ms of per-node Python work whatever its length, so fewer is faster (the 10,000-frame walk:
+#: 3 evaluations at 4,096, 2 at 6,144), while the graph holds ~12 kB per frame while it runs (74 MB
+#: at 6,144) and its joint worlds (8.4 kB per frame) stay alive while the chunk's blocks are baked.
+#: 6,144 keeps the 100,000-frame bake at ~250 MB peak (tracemalloc; 8,192: ~270 MB) with the kept
+#: keys (~80 MB there) and the clip's curves (~70 MB) counted.
+BAKE_CHUNK = 6144
+#: Frames per block: the unit in which a chunk's locals are solved and their keys reduced (a block's
+#: first and last frames are keys, which is all it changes in the output). A block's working set is
+#: ~45 kB per frame (components, locals, the reduction's tracks and world check); the time per frame is
+#: the same from 1,024 to 4,096 frames (numpy's per-call cost is amortised by then, and bigger blocks
+#: leave the cache), so the smallest of those: 1,024 (10,000 frames: 95 MB peak; 2,048: 141 MB).
+BAKE_BLOCK = 1024
 #: Share of the vertex tolerance (:data:`~autorig.anim.reduce.VERTEX_TOLERANCE_FACTOR` × the bake
 #: tolerance, 1 mm by default) that shear dropped from a local may cost at the joint's skin extent;
 #: key reduction's vertex budget gets the rest (see :func:`bake_clip`). Joint positions get the whole
@@ -49,8 +62,10 @@ SHEAR_NONE = 1e-12
 MIN_EXTENT = 0.01
 #: A parent whose 3×3 is this close to orthonormal (|AᵀA − I|) on every frame is inverted by a transpose.
 RIGID_TOLERANCE = 1e-12
-#: Frames per block of :func:`local_trs`: bounds its temporaries (a few MB) whatever the chunk size.
-LOCAL_BLOCK = 128
+#: Frames per pass of :func:`local_trs_components`: bounds its temporaries (~0.6 MB each for 75 joints).
+#: On the biped a whole 1,024-frame bake block in one pass was ~20% faster than passes of 128 frames
+#: (fewer numpy calls; the temporaries still fit the 1 MB L2 cache).
+LOCAL_BLOCK = 1024
 #: Below this, a scale or a divisor counts as zero (as in autorig.math).
 _EPS = 1e-12
 #: Seconds of the smoothed root heading's window for a clip that does not loop (``root_motion_window: cycle``).
@@ -168,14 +183,15 @@ def heading_window_frames(shadow, clip) -> float:
     return float(shadow.root_window) * clip.fps
 
 
-def root_heading_track(rig, shadow, clip, *, chunk: int = BAKE_CHUNK) -> np.ndarray | None:
+def root_heading_track(rig, shadow, clip, *, chunk: int = BAKE_CHUNK, sampler=None) -> np.ndarray | None:
     """(N,) the root motion joint's heading in radians at every frame of ``clip``, or None where it
     simply follows the hips frame by frame (``root_motion_heading: hips``, or no root motion).
 
     ``smoothed`` needs the whole clip before the first chunk is baked: the hips' world matrix
     alone is evaluated over the clip, chunk by chunk, from only the channels it depends on (a
     small part of the graph), and its heading smoothed in one pass (:func:`smooth_heading`).
-    ``none``: zeros.
+    ``none``: zeros. ``sampler``: the clip's ``autorig.anim.clip.ClipSampler`` if the caller has
+    one (its curves are reused, not rebuilt).
     """
     if shadow.root_motion is None or shadow.hips is None or shadow.root_heading == "hips":
         return None
@@ -186,9 +202,12 @@ def root_heading_track(rig, shadow, clip, *, chunk: int = BAKE_CHUNK) -> np.ndar
 
     hips = rig.deform_joints[shadow.hips]
     upstream = _upstream_nodes(rig.graph, hips)
-    used = {name: keyed for name, keyed in clip.channels.items()
-            if rig.channels[name].plug.split(".", 1)[0] in upstream}
-    sample = ClipSampler(clip.model_copy(update={"channels": used}), rig.channels)
+    if sampler is None:  # curves for only the channels that reach the hips
+        used = {name: keyed for name, keyed in clip.channels.items()
+                if rig.channels[name].plug.split(".", 1)[0] in upstream}
+        sample = ClipSampler(clip.model_copy(update={"channels": used}), rig.channels)
+    else:
+        sample = sampler.restricted(lambda plug: plug.split(".", 1)[0] in upstream)
     plug = f"{hips}.worldMatrix"
     rest = rig.rest.world[shadow.hips]
     heading = np.empty(len(frames_all))
@@ -218,56 +237,130 @@ def _upstream_nodes(graph, node: str) -> set[str]:
 
 def shadow_world(rig_world: np.ndarray, shadow, rig_rest_world: np.ndarray,
                  root_heading: np.ndarray | None = None) -> np.ndarray:
-    """(F, S, 4, 4) shadow joint world matrices from the rig's deform joints ``(F, J, 4, 4)``.
+    """(F, S, 4, 4) shadow joint world matrices from the rig's deform joints ``(F, J, 4, 4)``: the
+    frames-first form of :func:`shadow_world_components`."""
+    joint_world = [rig_world[:, j] for j in range(rig_world.shape[1])]
+    return matrices_from_components(shadow_world_components(joint_world, len(rig_world), shadow, rig_rest_world,
+                                                            root_heading))
 
+
+def shadow_world_components(joint_world, frames: int, shadow, rig_rest_world: np.ndarray,
+                            root_heading: np.ndarray | None = None) -> np.ndarray:
+    """Components ``(3, 4, S, F)`` of the shadow joints' world matrices: ``w[i, j, s]`` is entry
+    ``(i, j)`` of joint s's world over the frames (rows 0..2; the bottom row is 0 0 0 1).
+
+    ``joint_world[j]``: the rig's deform joint j's world, ``(F, 4, 4)`` or a constant ``(4, 4)``
+    (as the graph returns it), ``frames`` = F. Each shadow joint takes its rig joint's world
+    (times its offset, for tips; without scale for ``shadow.scale: leaf``); the joints the shadow
+    skeleton adds are fixed at the origin, except the root motion joint.
     ``root_heading (F,)``: the root motion joint's heading at these frames, from
     :func:`root_heading_track` (which needs the whole clip); None: the hips' heading at these
     frames (``root_motion_heading: none``: no turn).
     """
     src = shadow.source
-    world = rig_world[:, np.maximum(src, 0)]  # one gather; the joints the shadow skeleton adds are fixed below
-    added = np.flatnonzero(src < 0)
-    if len(added):
-        world[:, added] = np.eye(4)
+    w = np.empty((3, 4, shadow.count, frames))
+    for joint, j in enumerate(src):  # one transposing copy per joint: the bake's layout from the graph's
+        if j < 0:
+            w[:, :, joint] = _IDENTITY_ROWS
+        else:
+            m = joint_world[j]
+            w[:, :, joint] = m[:3, :, None] if m.ndim == 2 else m[:, :3, :].transpose(1, 2, 0)
     tips = np.flatnonzero((src >= 0) & np.any(shadow.offset != np.eye(4), axis=(-2, -1)))
     if len(tips):
-        world[:, tips] = world[:, tips] @ shadow.offset[tips]
+        w[:, :, tips] = _times(w[:, :, tips], shadow.offset[tips, :3, :].transpose(1, 2, 0)[..., None])
     if shadow.unscaled is not None:  # shadow.scale: leaf: these follow their rig joint without its scale
         unscaled = np.flatnonzero(shadow.unscaled)
-        world[:, unscaled] = without_scale(world[:, unscaled])
+        w[:, :3, unscaled] = rotation_components(w[:, :, unscaled])
     if shadow.root_motion is not None and shadow.hips is not None:
         if root_heading is None and shadow.root_heading == "none":
-            root_heading = np.zeros(len(world))
-        world[:, shadow.root_motion] = root_motion_world(rig_world[:, shadow.hips], rig_rest_world[shadow.hips],
-                                                         root_heading)
-    return world
+            root_heading = np.zeros(frames)
+        hips = np.broadcast_to(joint_world[shadow.hips], (frames, 4, 4))
+        root = root_motion_world(hips, rig_rest_world[shadow.hips], root_heading)
+        w[:, :, shadow.root_motion] = root[:, :3, :].transpose(1, 2, 0)
+    return w
+
+
+#: Components (3, 4, 1) of the identity matrix's rows 0..2, broadcast over the frames.
+_IDENTITY_ROWS = np.eye(4)[:3, :, None]
+
+
+def matrices_from_components(w: np.ndarray) -> np.ndarray:
+    """Matrices ``(F, S, 4, 4)`` from components ``w (3, 4, S, F)`` (see :func:`shadow_world_components`)."""
+    m = np.zeros(w.shape[3:1:-1] + (4, 4))
+    m[..., :3, :] = w.transpose(3, 2, 0, 1)
+    m[..., 3, 3] = 1.0
+    return m
+
+
+def matrix_components(world: np.ndarray) -> np.ndarray:
+    """Components ``(3, 4, S, F)`` of matrices ``world (F, S, 4, 4)`` (rows 0..2)."""
+    return np.ascontiguousarray(world[..., :3, :].transpose(2, 3, 1, 0))
 
 
 def local_trs(world: np.ndarray, parents: np.ndarray):
-    """Local translation (F, S, 3), rotation (F, S, 4) xyzw, scale (F, S, 3) and shear (F, S, 3).
+    """Local translation (F, S, 3), rotation (F, S, 4) xyzw, scale (F, S, 3) and shear (F, S, 3) of
+    ``world (F, S, 4, 4)``: the frames-first form of :func:`local_trs_components`."""
+    return tuple(part.transpose(2, 1, 0) for part in local_trs_components(matrix_components(world), parents))
 
-    ``local = inv(W_parent) @ W`` for every joint and frame of ``world (F, S, 4, 4)``, decomposed
-    as :func:`autorig.math.decompose` does (``T @ R @ SH @ S``, proper rotation, a mirror on Z) with
-    the rotation straight to a quaternion (Shepperd, as :func:`autorig.math.quat_from_matrix`).
-    Component arithmetic on contiguous ``(S, frames)`` arrays, :data:`LOCAL_BLOCK` frames at a time
-    so that the temporaries stay small; each distinct parent's inverse is computed once per block.
+
+def local_trs_components(w: np.ndarray, parents: np.ndarray):
+    """Local translation (3, S, F), rotation (4, S, F) xyzw, scale (3, S, F) and shear (3, S, F).
+
+    ``local = inv(W_parent) @ W`` for every joint and frame of the world components ``w (3, 4, S, F)``
+    (:func:`shadow_world_components`), decomposed as :func:`autorig.math.decompose` does
+    (``T @ R @ SH @ S``, proper rotation, a mirror on Z) with the rotation straight to a quaternion
+    (Shepperd, as :func:`autorig.math.quat_from_matrix`, and with its sign). Component arithmetic,
+    :data:`LOCAL_BLOCK` frames at a time so that the temporaries stay in cache.
+
+    Every world is decomposed once. Where the parent's world is rigid (no scale or shear, within
+    :data:`RIGID_TOLERANCE`, on every frame of the block: the common case), the local is that
+    decomposition seen from the parent, with no matrix inverse or product: Gram–Schmidt commutes
+    with a rotation, so ``inv(W_parent) @ W`` has the joint's world scale and shear, the rotation
+    ``conj(q_parent) ⊗ q`` and the translation ``R_parentᵀ (t − t_parent)``. Below any other
+    parent (or where the joint's own world is degenerate: a zero X column, Y zero or along X)
+    the local matrix is formed (each distinct parent inverted once) and decomposed.
     """
-    f, s = world.shape[:2]
-    out = (np.empty((f, s, 3)), np.empty((f, s, 4)), np.empty((f, s, 3)), np.empty((f, s, 3)))
+    s, f = w.shape[2:]
+    t, q, sc, sh = np.empty((3, s, f)), np.empty((4, s, f)), np.empty((3, s, f)), np.empty((3, s, f))
     for start in range(0, f, LOCAL_BLOCK):
         block = slice(start, start + LOCAL_BLOCK)
-        for target, part in zip(out, _local_trs_block(world[block], parents)):
-            target[block] = part.T  # (k, S, B) -> (B, S, k)
+        _block_locals(w[..., block], parents, t[..., block], q[..., block], sc[..., block], sh[..., block])
+    return t, q, sc, sh
+
+
+def _block_locals(w: np.ndarray, parents: np.ndarray, t: np.ndarray, q: np.ndarray, sc: np.ndarray,
+                  sh: np.ndarray) -> None:
+    """:func:`local_trs_components` of one block ``w (3, 4, S, B)``, written into ``t (3, S, B)``,
+    ``q (4, S, B)``, ``sc (3, S, B)`` and ``sh (3, S, B)``."""
+    rotation, sc[:], sh[:] = _gram_schmidt_components(w)  # the worlds'
+    rigid = (np.maximum(sc.max(axis=(0, 2)) - 1.0, 1.0 - sc.min(axis=(0, 2))) <= RIGID_TOLERANCE) & \
+        (np.maximum(sh.max(axis=(0, 2)), -sh.min(axis=(0, 2))) <= RIGID_TOLERANCE)  # (S,) rigid worlds
+    # a degenerate world's decomposition does not turn with its parent: those take the long way
+    regular = (sc[0].min(axis=-1) > _EPS) & (sc[1].min(axis=-1) > _EPS)
+    plain = (parents >= 0) & rigid[np.maximum(parents, 0)] & regular
+    fast = np.flatnonzero(plain)
+    if len(fast):
+        up = parents[fast]
+        parent = rotation[:, :, up]
+        q[:, fast] = _quat_from_components(_transpose_times(parent, rotation[:, :, fast]))
+        t[:, fast] = _transpose_times(parent, (w[:, 3, fast] - w[:, 3, up])[:, None])[:, 0]
+    slow = np.flatnonzero(~plain)  # roots (their local is their world) and joints below other parents
+    if len(slow):
+        loc = _times(_parent_inverse(w, parents[slow]), w[:, :, slow])
+        _rotation, q[:, slow], sc[:, slow], sh[:, slow], _degenerate = _decompose_components(loc)
+        t[:, slow] = loc[:, 3]
+
+
+def _transpose_times(r: np.ndarray, m: np.ndarray) -> np.ndarray:
+    """Components ``(3, k, ...)`` of ``Rᵀ @ M`` for components ``r (3, 3, ...)`` and ``m (3, k, ...)``."""
+    out = np.empty((3, m.shape[1]) + np.broadcast_shapes(r.shape[2:], m.shape[2:]))
+    for i in range(3):
+        r0, r1, r2 = r[0, i], r[1, i], r[2, i]
+        for j in range(m.shape[1]):
+            x = np.multiply(r0, m[0, j], out=out[i, j])
+            x += r1 * m[1, j]
+            x += r2 * m[2, j]
     return out
-
-
-def _local_trs_block(world: np.ndarray, parents: np.ndarray):
-    """:func:`local_trs` of one block ``world (B, S, 4, 4)``: translation (3, S, B), quaternion
-    (4, S, B), scale (3, S, B), shear (3, S, B)."""
-    w = np.ascontiguousarray(world[..., :3, :].transpose(2, 3, 1, 0))  # (3, 4, S, B): w[i, j] = W[..., i, j]
-    loc = _times(_parent_inverse(w, parents), w)
-    _rotation, quat, scale, shear = _decompose_components(loc)
-    return loc[:, 3], quat, scale, shear
 
 
 def _times(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -287,46 +380,61 @@ def _times(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 def _decompose_components(loc: np.ndarray):
     """Rotation (3, 3, ...), quaternion (4, ...), scale (3, ...) and shear (3, ...) of affine
-    components ``loc (3, 4, ...)``, as :func:`autorig.math.decompose` (``T @ R @ SH @ S``)."""
+    components ``loc (3, 4, ...)``, as :func:`autorig.math.decompose` (``T @ R @ SH @ S``), and
+    where they are degenerate (``(...)`` bool; None where none is)."""
     rotation, scale, shear = _gram_schmidt_components(loc)
     quat = _quat_from_components(rotation)
     degenerate = (scale[0] <= _EPS) | (scale[1] <= _EPS)
-    if np.any(degenerate):  # a zero X column, or Y zero or along X: the library's careful path
-        m = np.zeros((int(degenerate.sum()), 4, 4))
-        m[:, :3, :] = loc[:, :, degenerate].transpose(2, 0, 1)
-        m[:, 3, 3] = 1.0
-        d = decompose(m)
-        quat[:, degenerate], scale[:, degenerate] = quat_from_matrix(d.rotation).T, d.scale.T
-        shear[:, degenerate] = d.shear.T
-        rotation[:, :, degenerate] = d.rotation.transpose(1, 2, 0)
-    return rotation, quat, scale, shear
+    if not np.any(degenerate):
+        return rotation, quat, scale, shear, None
+    # a zero X column, or Y zero or along X: the library's careful path
+    m = np.zeros((int(degenerate.sum()), 4, 4))
+    m[:, :3, :] = loc[:, :, degenerate].transpose(2, 0, 1)
+    m[:, 3, 3] = 1.0
+    d = decompose(m)
+    quat[:, degenerate], scale[:, degenerate] = quat_from_matrix(d.rotation).T, d.scale.T
+    shear[:, degenerate] = d.shear.T
+    rotation[:, :, degenerate] = d.rotation.transpose(1, 2, 0)
+    return rotation, quat, scale, shear, degenerate
 
 
 def engine_locals(world: np.ndarray, parents: np.ndarray, extent: np.ndarray, budget: float | None = None):
-    """Local TRS that an engine composes back into ``world (F, S, 4, 4)`` as closely as TRS can.
+    """Translation (F, S, 3), quaternion (F, S, 4) xyzw, scale (F, S, 3) and miss (F, S) for
+    ``world (F, S, 4, 4)``: the frames-first form of :func:`engine_locals_components`."""
+    t, q, sc, miss = engine_locals_components(matrix_components(world), parents, extent, budget)
+    return t.transpose(2, 1, 0), q.transpose(2, 1, 0), sc.transpose(2, 1, 0), miss.T
+
+
+def engine_locals_components(w: np.ndarray, parents: np.ndarray, extent: np.ndarray, budget: float | None = None,
+                             *, engine_world: bool = False):
+    """Local TRS that an engine composes back into the world components ``w (3, 4, S, F)``
+    (:func:`shadow_world_components`) as closely as TRS can.
 
     Top-down, one hierarchy depth at a time (batched over the frames and the joints of a depth):
     a joint's local is ``inv(W_parent_engine) @ W``, where ``W_parent_engine`` is its parent's
     world as an engine composes it from the TRS written for it (``W_grandparent_engine @ T R S``),
-    decomposed as :func:`local_trs` does. The local translation solves the joint's world position
+    decomposed as :func:`local_trs_components` does. The local translation solves the joint's world position
     exactly; shear the local would need is dropped, which changes only the joint's own 3×3 (its
     children are solved against the 3×3 the engine will really have).
 
     ``parents (S,)`` parents before children; ``extent (S,)`` metres, how far each joint's skinned
-    vertices reach. Returns translation (F, S, 3), quaternion (F, S, 4) xyzw, scale (F, S, 3) and
-    ``miss (F, S)``: how far, in metres, the engine's world misses the wanted one at the joint's
+    vertices reach. Returns translation (3, S, F), quaternion (4, S, F) xyzw, scale (3, S, F) and
+    ``miss (S, F)``: how far, in metres, the engine's world misses the wanted one at the joint's
     skin extent, ``|Δt| + ‖ΔA‖ · extent`` (ΔA the 3×3 difference, the vertices' displacement per metre
     from the joint). ‖ΔA‖ is the Frobenius norm, a bound of the spectral one, except where that bound
     exceeds ``budget`` (metres): there the exact spectral norm is taken, so nothing is refused on a
     bound alone. A joint whose local needs no shear (at most :data:`SHEAR_NONE` relative to its
     scale on every frame) misses by rounding only: its miss is 0 and the engine's world is taken
     as the wanted one (the common case: with ``shadow.scale: leaf`` or ``flatten`` every joint, and
-    then the locals are :func:`local_trs`'s, in one pass over all joints).
+    then the locals are :func:`local_trs_components`'s, in one pass over all joints).
+    ``engine_world``: also return the world the engine composes from these locals, as components
+    ``(3, 4, S, F)`` (``w`` itself where no local drops shear).
     """
-    f, s = world.shape[:2]
-    t, q, sc, shear = local_trs(world, parents)
-    if not np.any(np.abs(shear) > SHEAR_NONE):  # no local needs shear: the rig's parents are the engine's
-        return t, q, sc, np.zeros((f, s))
+    s, f = w.shape[2:]
+    t, q, sc, shear = local_trs_components(w, parents)
+    if shear.max(initial=0.0) <= SHEAR_NONE and shear.min(initial=0.0) >= -SHEAR_NONE:
+        # no local needs shear: the rig's parents are the engine's
+        return (t, q, sc, np.zeros((s, f))) + ((w,) if engine_world else ())
     # joints sorted by depth (stable), so that every depth is one slice of the component arrays
     d = depth(parents) - 1
     order = np.argsort(d, kind="stable")
@@ -334,13 +442,13 @@ def engine_locals(world: np.ndarray, parents: np.ndarray, extent: np.ndarray, bu
     rank[order] = np.arange(s)
     up_all = np.where(parents[order] >= 0, rank[np.maximum(parents[order], 0)], -1)
     bounds = np.searchsorted(d[order], np.arange(int(d.max(initial=-1)) + 2))
-    w = np.ascontiguousarray(world[:, order, :3, :].transpose(2, 3, 1, 0))  # (3, 4, S, F), depth order
+    w = w[:, :, order]  # depth order
     engine = w.copy()  # a joint whose local needs no shear: the engine composes its world as wanted
     t, q, sc, miss = np.empty((3, s, f)), np.empty((4, s, f)), np.empty((3, s, f)), np.zeros((s, f))
     for level, (a, b) in enumerate(zip(bounds[:-1], bounds[1:])):
         up = up_all[a:b]
         loc = _times(_parent_inverse(engine, up), w[:, :, a:b])
-        rotation, q[:, a:b], sc[:, a:b], shear = _decompose_components(loc)
+        rotation, q[:, a:b], sc[:, a:b], shear, _degenerate = _decompose_components(loc)
         t[:, a:b] = loc[:, 3]
         sheared = np.abs(shear).max(axis=(0, 2)) > SHEAR_NONE  # (n,) joints whose local drops shear
         if not sheared.any():
@@ -362,12 +470,13 @@ def engine_locals(world: np.ndarray, parents: np.ndarray, extent: np.ndarray, bu
             err[bad] = step[bad] + exact * reach[bad]
         miss[joints] = err
 
-    def original(x):  # (k, S, F) depth order -> (F, S, k) joint order
-        out = np.empty((f, s, x.shape[0]))
-        out[:, order] = x.transpose(2, 1, 0)
+    def original(x, axis=1):  # depth order -> joint order along the joint axis
+        out = np.empty_like(x)
+        out[(slice(None),) * axis + (order,)] = x
         return out
 
-    return original(t), original(q), original(sc), original(miss[None])[..., 0]
+    locals_ = original(t), original(q), original(sc), original(miss[None])[0]
+    return locals_ + ((original(engine, axis=2),) if engine_world else ())
 
 
 def fallback_extent(shadow) -> np.ndarray:
@@ -473,6 +582,23 @@ def _quat_from_components(r: np.ndarray) -> np.ndarray:
     return q
 
 
+def make_continuous(q: np.ndarray, before: np.ndarray | None = None) -> None:
+    """Flip quaternions ``q (4, S, F)`` in place so that every step along the frames keeps the
+    hemisphere (``q_k · q_k+1 >= 0``, as :func:`autorig.math.quat_make_continuous`), starting from
+    ``before (4, S)``, the previous chunk's last frame (None: the first frame keeps its sign)."""
+    dots = np.empty(q.shape[1:])
+    np.multiply(q[0, :, 1:], q[0, :, :-1], out=dots[:, 1:])
+    for c in (1, 2, 3):
+        dots[:, 1:] += q[c, :, 1:] * q[c, :, :-1]
+    if before is None:
+        dots[:, 0] = 0.0
+    else:
+        dots[:, 0] = np.einsum("cs,cs->s", q[:, :, 0], before)
+    flip = np.logical_xor.accumulate(dots < 0.0, axis=1)  # an odd number of sign changes so far
+    if flip.any():
+        np.negative(q, out=q, where=flip)
+
+
 #: What the refusals of a joint that would need shear tell the user to do.
 SHEAR_FIX = ("keep the scale of that joint's parent uniform (or along the joint's own axes), or make the scaled "
              "parent a leaf of the game skeleton: shadow.scale: flatten, the parent in shadow.exclude, or the joint "
@@ -516,73 +642,113 @@ def bake_clip(rig, shadow, clip, tolerance: float, *, extent: np.ndarray | None 
     sample = ClipSampler(clip, rig.channels)
     frames_all = clip.frame_numbers()
     total = len(frames_all)
-    joints = rig.deform_joints
-    plugs = [f"{j}.worldMatrix" for j in joints]
+    plugs = [f"{j}.worldMatrix" for j in rig.deform_joints]
     shape_plugs = list(rig.shapes.values())
-    tracks_t = [[] for _ in range(shadow.count)]
-    tracks_r = [[] for _ in range(shadow.count)]
-    tracks_s = [[] for _ in range(shadow.count)]
-    morph_frames, morph_values = [], []
+    keys = _KeptKeys(shadow.count)
     last_quat = None
-    heading = root_heading_track(rig, shadow, clip, chunk=chunk)  # the whole clip's, before the first chunk
-    max_error, keys_full, keys_kept = 0.0, 0, 0
+    heading = root_heading_track(rig, shadow, clip, chunk=chunk, sampler=sample)  # the whole clip's, first
     # at least MIN_EXTENT: a joint that skins nothing may still carry things in the engine (a socket)
     shear_extent = fallback_extent(shadow) if extent is None else np.maximum(extent, MIN_EXTENT)
     vertex_tolerance = VERTEX_TOLERANCE_FACTOR * tolerance
     shear_budget = max(SHEAR_SHARE * vertex_tolerance, SHEAR_FLOOR)
     max_shear, shear_at = 0.0, None
+    block = max(1, min(BAKE_BLOCK, chunk))
+    chunk = chunk_frames(total, chunk, block)
     for start in range(0, total, chunk):
         frames = frames_all[start:start + chunk]
         inputs = sample(frames)
         inputs["time1.outTime"] = frames
         out = rig.graph.evaluate(plugs + shape_plugs, inputs)
-        rig_world = np.stack([out[p] for p in plugs], axis=1)
-        world = shadow_world(rig_world, shadow, rig.rest.world,
-                             None if heading is None else heading[start:start + len(frames)])
-        t, q, s, miss = engine_locals(world, shadow.parents, shear_extent, shear_budget)
-        chunk_shear, frame, joint = check_shear_error(miss, shear_budget, shadow.names, int(frames[0]), clip.name,
-                                                      shear_extent)
-        if chunk_shear > max_shear:
-            max_shear, shear_at = chunk_shear, (shadow.names[joint], int(frames[frame]))
-        if last_quat is not None:  # keep the hemisphere of the previous chunk's last frame
-            q = np.concatenate([last_quat[None], q])
-            q = quat_make_continuous(q, axis=0)[1:]
-        else:
-            q = quat_make_continuous(q, axis=0)
-        last_quat = q[-1]
-        reduced = reduce_pose_tracks(t, q, s, shadow.parents, tolerance, extent,
-                                     vertex_tolerance=vertex_tolerance - chunk_shear)
-        max_error = max(max_error, reduced.max_world_error)
-        keys_full += reduced.keys_before
-        keys_kept += reduced.keys_after
-        for j in range(shadow.count):
-            for store, rt in ((tracks_t, reduced.translation[j]), (tracks_r, reduced.rotation[j]),
-                              (tracks_s, reduced.scale[j])):
-                store[j].append((frames[rt.frames], rt.values))
-        if shape_plugs:
-            weights = np.stack([np.broadcast_to(out[p], frames.shape) for p in shape_plugs], axis=-1)
-            budget = np.array([1e-4 if tolerance > 0 else 0.0])
-            mask = reduce_keys(weights[None], budget)[0] if tolerance > 0 else np.ones(len(frames), bool)
-            morph_frames.append(frames[mask])
-            morph_values.append(weights[mask])
-        if progress is not None:
-            progress(len(frames))
-
-    def merge(parts, rotation=False) -> Track:
-        frames = np.concatenate([p[0] for p in parts])
-        values = np.concatenate([p[1] for p in parts])
-        frames, values = collapse_constant(frames, values, rotation)
-        return Track(frames, values)
-
-    morph = None
-    if shape_plugs:
-        morph = Track(np.concatenate(morph_frames), np.concatenate(morph_values))
+        joint_world = [out[p] for p in plugs]
+        shape_weights = [np.broadcast_to(out[p], frames.shape) for p in shape_plugs]
+        del out, inputs
+        for first in range(0, len(frames), block):  # the chunk's blocks: local TRS, then their keys
+            part = slice(first, first + block)
+            block_frames = frames[part]
+            world = shadow_world_components([m if m.ndim == 2 else m[part] for m in joint_world], len(block_frames),
+                                            shadow, rig.rest.world,
+                                            None if heading is None else heading[start + first:][:len(block_frames)])
+            t, q, s, miss, world = engine_locals_components(world, shadow.parents, shear_extent, shear_budget,
+                                                            engine_world=True)
+            block_shear, frame, joint = check_shear_error(miss.T, shear_budget, shadow.names, int(block_frames[0]),
+                                                          clip.name, shear_extent)
+            if block_shear > max_shear:
+                max_shear, shear_at = block_shear, (shadow.names[joint], int(block_frames[frame]))
+            make_continuous(q, last_quat)  # the hemisphere of the previous block's last frame carries on
+            last_quat = q[:, :, -1].copy()
+            keys.add(block_frames, reduce_pose_components(t, q, s, shadow.parents, tolerance, extent,
+                                                          vertex_tolerance=vertex_tolerance - block_shear,
+                                                          world=world))
+            del t, q, s, miss, world
+            if shape_weights:
+                keys.add_morph(block_frames, np.stack([w[part] for w in shape_weights], axis=-1), tolerance)
+            if progress is not None:
+                progress(len(block_frames))
+        del joint_world, shape_weights
     return BakedClip(
         name=clip.name, fps=clip.fps, first_frame=int(frames_all[0]), frame_count=total,
-        translation=[merge(p) for p in tracks_t], rotation=[merge(p, True) for p in tracks_r],
-        scale=[merge(p) for p in tracks_s], morph=morph, max_world_error=max_error,
-        keys_full=keys_full, keys_kept=keys_kept, loop=bool(clip.loop), max_shear_error=max_shear,
+        translation=keys.merge(keys.translation), rotation=keys.merge(keys.rotation, rotation=True),
+        scale=keys.merge(keys.scale), morph=keys.merged_morph(), max_world_error=keys.max_error,
+        keys_full=keys.full, keys_kept=keys.kept, loop=bool(clip.loop), max_shear_error=max_shear,
         shear_at=shear_at if max_shear > 0.0 else None, notes=_shear_notes(max_shear, shear_at))
+
+
+def chunk_frames(total: int, chunk: int, block: int) -> int:
+    """Frames per graph evaluation for a clip of ``total`` frames: a whole number of ``block``-frame
+    blocks, at most ``chunk`` frames (or one block), with the clip split as evenly as that allows
+    (10,000 frames in chunks of at most 8,192: two of 6,144 and 3,856 frames, not 8,192 and 1,808)."""
+    blocks = -(-total // block)
+    evaluations = -(-blocks // max(1, chunk // block))
+    return block * -(-blocks // max(1, evaluations))
+
+
+class _KeptKeys:
+    """The keys a bake keeps, block by block: per shadow joint, lists of (frame numbers (K,),
+    values (K, C)) pieces of its translation, rotation and scale tracks; the blend shape weights;
+    the key counts and the largest world error."""
+
+    def __init__(self, joints: int):
+        self.translation = [[] for _ in range(joints)]
+        self.rotation = [[] for _ in range(joints)]
+        self.scale = [[] for _ in range(joints)]
+        self.morph_frames, self.morph_values = [], []
+        self.max_error, self.full, self.kept = 0.0, 0, 0
+
+    def add(self, frames: np.ndarray, reduced) -> None:
+        """One block's :class:`~autorig.anim.reduce.ReductionResult`; ``frames (B,)`` its frame numbers."""
+        self.max_error = max(self.max_error, reduced.max_world_error)
+        self.full += reduced.keys_before
+        self.kept += reduced.keys_after
+        for stores, tracks in ((self.translation, reduced.translation), (self.rotation, reduced.rotation),
+                               (self.scale, reduced.scale)):
+            for store, track in zip(stores, tracks):
+                store.append((frames[track.frames], track.values))
+
+    def add_morph(self, frames: np.ndarray, weights: np.ndarray, tolerance: float) -> None:
+        """One block's blend shape weights ``(B, M)``, reduced to 1e-4 (none dropped at tolerance 0)."""
+        if tolerance > 0:
+            mask = reduce_keys(weights[None], np.array([1e-4]))[0]
+        else:
+            mask = np.ones(len(frames), bool)
+        self.morph_frames.append(frames[mask])
+        self.morph_values.append(weights[mask])
+
+    @staticmethod
+    def merge(stores: list[list], rotation: bool = False) -> list[Track]:
+        """One :class:`Track` per joint from its pieces (each list emptied once merged, so the pieces
+        and the merged track are not all held at once); a constant track keeps one key."""
+        merged = []
+        for parts in stores:
+            frames = np.concatenate([p[0] for p in parts])
+            values = np.concatenate([p[1] for p in parts])
+            parts.clear()
+            merged.append(Track(*collapse_constant(frames, values, rotation)))
+        return merged
+
+    def merged_morph(self) -> Track | None:
+        if not self.morph_frames:
+            return None
+        return Track(np.concatenate(self.morph_frames), np.concatenate(self.morph_values))
 
 
 def _shear_notes(max_shear: float, shear_at) -> list[str]:

@@ -262,6 +262,13 @@ def without_scale(world: np.ndarray) -> np.ndarray:
     return out
 
 
+def rotation_components(w: np.ndarray) -> np.ndarray:
+    """The rotation :func:`without_scale` keeps, as components ``(3, 3, ...)`` (``r[i, j]`` entry (i, j)),
+    of matrices given as components ``w (3, ≥2, ...)`` (``w[i, j]`` entry (i, j): the bake's layout)."""
+    r = frame_from_axes(np.moveaxis(w[:, 0], 0, -1), np.moveaxis(w[:, 1], 0, -1))  # (..., 3, 3)
+    return np.moveaxis(r, (-2, -1), (0, 1))
+
+
 def _is_origin_root(world: np.ndarray) -> bool:
     return bool(np.allclose(world[:3, 3], 0.0, atol=1e-9))
 
