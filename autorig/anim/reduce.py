@@ -40,6 +40,7 @@ float32 position has a 30 µm step, a third of the default tolerance.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -340,22 +341,22 @@ def local_columns(translation: np.ndarray, rotation: np.ndarray, scale: np.ndarr
 def _linear_columns(rotation: np.ndarray, scale: np.ndarray, out: np.ndarray) -> None:
     """Columns 0..2 of :func:`local_columns` (``R · diag(s)``) written into ``out (..., 4, 3, F)``.
 
-    Each entry of R is computed straight into its slot (few temporaries alive at once: on long
-    chunks fresh memory costs as much as the arithmetic)."""
+    The nine products of quaternion components that R's entries share are formed once; each
+    entry is then computed straight into its slot."""
     x, y, z, w = rotation
     k = 2.0 / _sum_sq(rotation)  # the same matrix for any nonzero length of q
     xs, ys, zs = x * k, y * k, z * k
-    # R[row, col] = first·second ± third·fourth, or 1 − (first·second + third·fourth) on the diagonal
-    entries = {(0, 0): (y, ys, z, zs, 0), (0, 1): (x, ys, w, zs, -1), (0, 2): (x, zs, w, ys, 1),
-               (1, 0): (x, ys, w, zs, 1), (1, 1): (x, xs, z, zs, 0), (1, 2): (y, zs, w, xs, -1),
-               (2, 0): (x, zs, w, ys, -1), (2, 1): (y, zs, w, xs, 1), (2, 2): (x, xs, y, ys, 0)}
-    for (row, col), (a, b, c, d, sign) in entries.items():
+    xx, yy, zz, xy, xz, yz, wx, wy, wz = x * xs, y * ys, z * zs, x * ys, x * zs, y * zs, w * xs, w * ys, w * zs
+    # R[row, col] = p ± q, or 1 − (p + q) on the diagonal
+    entries = {(0, 0): (yy, zz, 0), (0, 1): (xy, wz, -1), (0, 2): (xz, wy, 1),
+               (1, 0): (xy, wz, 1), (1, 1): (xx, zz, 0), (1, 2): (yz, wx, -1),
+               (2, 0): (xz, wy, -1), (2, 1): (yz, wx, 1), (2, 2): (xx, yy, 0)}
+    for (row, col), (first, second, sign) in entries.items():
         slot = out[..., col, row, :]
-        np.multiply(a, b, out=slot)
         if sign < 0:
-            slot -= c * d
+            np.subtract(first, second, out=slot)
         else:
-            slot += c * d
+            np.add(first, second, out=slot)
         if sign == 0:
             np.subtract(1.0, slot, out=slot)
         slot *= scale[col]
@@ -370,18 +371,27 @@ class Hierarchy:
     ``order (S,)``: the original index of each level-order joint; ``parents (S,)``: level-order
     parents (-1 for roots); ``levels``: per depth ``(start, mid, end, m)``: still joints at
     ``start:mid``, moving ones at ``mid:end``, which are moving joints ``m : m + end - mid`` of
-    ``moving (M,)`` (their original indices, in level order).
+    ``moving (M,)`` (their original indices, in level order); ``runs``: per depth, the
+    runs of still siblings ``(a, b, parent)``: joints ``a:b`` share the level-order parent.
     """
 
     order: np.ndarray
     parents: np.ndarray
     levels: tuple[tuple[int, int, int, int], ...]
     moving: np.ndarray
+    runs: tuple[tuple[tuple[int, int, int], ...], ...]
 
     @classmethod
     def of(cls, parents: np.ndarray, moving: np.ndarray) -> "Hierarchy":
-        """``parents (S,)`` (parents before children), ``moving (S,)`` bool: joints with a moving track."""
+        """``parents (S,)`` (parents before children), ``moving (S,)`` bool: joints with a moving track.
+        The blocks of a bake share their skeleton and mostly which joints move: the last few
+        hierarchies are kept (they are small, and never modified)."""
         parents = np.asarray(parents, dtype=np.int64)
+        moving = np.asarray(moving, dtype=bool)
+        return _hierarchy(parents.tobytes(), moving.tobytes())
+
+    @classmethod
+    def _build(cls, parents: np.ndarray, moving: np.ndarray) -> "Hierarchy":
         d = depth(parents)
         order = np.lexsort((parents, moving, d))
         rank = np.empty_like(order)
@@ -395,16 +405,25 @@ class Hierarchy:
             mid = start + int(np.count_nonzero(~sorted_moving[start:end]))
             levels.append((int(start), int(mid), int(end), m))
             m += int(end - mid)
-        return cls(order, level_parents, tuple(levels), order[sorted_moving])
+        runs = tuple(_sibling_runs(level_parents, start, mid) for start, mid, _, _ in levels)
+        return cls(order, level_parents, tuple(levels), order[sorted_moving], runs)
 
-    def sibling_runs(self, start: int, stop: int):
-        """``(a, b, parent)`` for each run of joints ``a:b`` within ``start:stop`` sharing a parent."""
-        up = self.parents[start:stop]
-        if up.size == 0:
-            return []
-        cuts = np.flatnonzero(up[1:] != up[:-1]) + 1
-        bounds = np.concatenate([[0], cuts, [up.size]])
-        return [(start + int(a), start + int(b), int(up[a])) for a, b in zip(bounds[:-1], bounds[1:])]
+
+def _sibling_runs(parents: np.ndarray, start: int, stop: int) -> tuple[tuple[int, int, int], ...]:
+    """``(a, b, parent)`` for each run of joints ``a:b`` within ``start:stop`` sharing a parent, in
+    level-order ``parents (S,)``."""
+    up = parents[start:stop]
+    if up.size == 0:
+        return ()
+    cuts = np.flatnonzero(up[1:] != up[:-1]) + 1
+    bounds = np.concatenate([[0], cuts, [up.size]])
+    return tuple((start + int(a), start + int(b), int(up[a])) for a, b in zip(bounds[:-1], bounds[1:]))
+
+
+@functools.lru_cache(maxsize=8)
+def _hierarchy(parents: bytes, moving: bytes) -> Hierarchy:
+    """:meth:`Hierarchy.of` from the bytes of ``parents`` (int64) and ``moving`` (bool)."""
+    return Hierarchy._build(np.frombuffer(parents, dtype=np.int64), np.frombuffer(moving, dtype=bool))
 
 
 def compose_world(hierarchy: Hierarchy, still: np.ndarray, moving: np.ndarray) -> np.ndarray:
@@ -415,8 +434,8 @@ def compose_world(hierarchy: Hierarchy, still: np.ndarray, moving: np.ndarray) -
     depth a few batched multiply-adds."""
     s, frames = hierarchy.order.size, moving.shape[-1]
     world = np.empty((s, 4, 3, frames))
-    for start, mid, end, m in hierarchy.levels:
-        for a, b, p in hierarchy.sibling_runs(start, mid):
+    for (start, mid, end, m), runs in zip(hierarchy.levels, hierarchy.runs):
+        for a, b, p in runs:
             if p < 0:  # still roots: world = local
                 world[a:b] = np.swapaxes(still[a:b, :3], 1, 2)[..., None]
                 continue
@@ -459,6 +478,8 @@ def world_miss(exact: np.ndarray, approx: np.ndarray, extent: np.ndarray) -> tup
     delta = np.subtract(approx, exact, out=approx)
     d_pos = delta[:, 3]                                             # (S, 3, F)
     joint = float(np.einsum("sif,sif->sf", d_pos, d_pos).max(initial=0.0))
+    if not extent.any():  # every probe is at its joint
+        return float(np.sqrt(joint)), float(np.sqrt(joint))
     # probe k of joint s is its position + extent · column k
     d_probe = delta[:, :3]
     d_probe *= extent[:, None, None, None]
@@ -475,12 +496,13 @@ def reach(position: np.ndarray, parents: np.ndarray) -> np.ndarray:
     bone = position[child] - position[parents[child]]
     length = np.zeros(s)
     length[child] = np.sqrt(np.einsum("sif,sif->sf", bone, bone).max(axis=1, initial=0.0))
-    result = np.zeros(s)
+    result = [0.0] * s
+    up, length = parents.tolist(), length.tolist()  # Python floats: a loop over joints stays cheap
     for j in range(s - 1, -1, -1):  # children after parents: walk up from the leaves
-        p = int(parents[j])
+        p = up[j]
         if p >= 0:
             result[p] = max(result[p], length[j] + result[j])
-    return result
+    return np.array(result)
 
 
 def depth(parents: np.ndarray) -> np.ndarray:
@@ -520,40 +542,25 @@ class _Chunk:
         self.tracks = [np.take(v, h.moving, axis=1) for v in kinds]
         #: per kind, which of the M moving joints move in it (indices into ``hierarchy.moving``)
         self.moves = [np.flatnonzero(dev[h.moving] > CONSTANT_EPS) for dev in self.spreads]
-        self.turning = np.union1d(self.moves[1], self.moves[2])  # moving joints whose 3×3 part moves
         self.frames = translation.shape[-1]
-        self.local = local_columns(*self.tracks)  # (M, 4, 3, F) of the bake
 
     def world(self, local: np.ndarray | None = None) -> np.ndarray:
         """World pose ``(S, 4, 3, F)`` of the bake, or of the moving joints' local columns ``local``."""
-        return compose_world(self.hierarchy, self.still, self.local if local is None else local)
+        return compose_world(self.hierarchy, self.still, local_columns(*self.tracks) if local is None else local)
 
     def played(self, masks: list[np.ndarray]) -> np.ndarray:
         """Local columns ``(M, 4, 3, F)`` of the moving joints as glTF plays back the kept keys
         ``masks`` ((S, F) per kind, original joint order): the tracks that move interpolated, the
-        constant ones as they are. Only the frames between keys differ from the bake's locals, so
-        only they are recomputed."""
-        joints, f = self.hierarchy.moving, self.frames
-        local = self.local.copy()
-        t, r, s = self.tracks
-        moves = self.moves[0]
-        if moves.size:
-            mask = masks[0][joints[moves]]
-            j, frame = np.divmod(np.flatnonzero(~mask), f)
-            local[moves[j], 3, :, frame] = play_keys(np.take(t, moves, axis=1), mask)[:, j, frame].T
-        if self.turning.size:
-            r, s = np.take(r, self.turning, axis=1), np.take(s, self.turning, axis=1)
-            between = np.zeros((self.turning.size, f), dtype=bool)
-            for values, moves, mask, rot in ((r, self.moves[1], masks[1], True), (s, self.moves[2], masks[2], False)):
-                inside = np.searchsorted(self.turning, moves)
-                mask = mask[joints[moves]]
-                values[:, inside] = play_keys(np.take(values, inside, axis=1), mask, rot)
-                between[inside] |= ~mask
-            j, frame = np.divmod(np.flatnonzero(between), f)
-            linear = np.empty((4, 3, j.size))
-            _linear_columns(r[:, j, frame], s[:, j, frame], linear)
-            local[self.turning[j], :3, :, frame] = np.moveaxis(linear[:3], -1, 0)
-        return local
+        constant ones as they are (a key plays its own value, so only the frames between keys
+        are recomputed)."""
+        joints = self.hierarchy.moving
+        tracks = []
+        for values, moves, mask, rot in zip(self.tracks, self.moves, masks, (False, True, False)):
+            if moves.size:
+                values = values.copy()
+                values[:, moves] = play_keys(np.take(values, moves, axis=1), mask[joints[moves]], rot)
+            tracks.append(values)
+        return local_columns(*tracks)
 
     def search(self, budgets) -> list[np.ndarray]:
         """Key masks ``(S, F)`` (original joint order) of translation, rotation and scale for
@@ -608,7 +615,7 @@ def reduce_pose_components(translation: np.ndarray, rotation: np.ndarray, scale:
     vertex_tolerance = VERTEX_TOLERANCE_FACTOR * tolerance if vertex_tolerance is None else vertex_tolerance
     chunk = _Chunk(translation, rotation, scale, parents)
     h = chunk.hierarchy
-    exact = chunk.world() if world is None else np.take(world.transpose(2, 1, 0, 3), h.order, axis=0)
+    exact = chunk.world() if world is None else _level_order(world, h.order)
     joint_arm = np.empty(s)
     joint_arm[h.order] = np.maximum(reach(exact[:, 3], h.parents), 1e-3)
     vertex_arm = np.maximum(extent, 1e-3)
@@ -628,11 +635,22 @@ def reduce_pose_components(translation: np.ndarray, rotation: np.ndarray, scale:
     return _result(translation, rotation, scale, masks, error)
 
 
+def _level_order(world: np.ndarray, order: np.ndarray) -> np.ndarray:
+    """World pose ``(S, 4, 3, F)`` in level ``order (S,)`` from components ``(3, 4, S, F)``: a joint's
+    twelve rows at a time (contiguous runs; twice as fast as one gather over the strided view)."""
+    columns = world.transpose(2, 1, 0, 3)
+    out = np.empty(columns.shape)
+    for level_index, joint in enumerate(order.tolist()):
+        out[level_index] = columns[joint]
+    return out
+
+
 def _result(translation, rotation, scale, masks, error) -> ReductionResult:
     """Per-joint kept keys from masks ``(S, F)``."""
     def tracks(values, mask):
-        joint, frames = np.divmod(np.flatnonzero(mask), mask.shape[1])   # joint after joint
-        kept = values[:, joint, frames].T                                 # (K, C): one gather
+        at = np.flatnonzero(mask)                                         # joint after joint
+        frames = at % mask.shape[1]
+        kept = np.take(values.reshape(values.shape[0], -1), at, axis=1).T  # (K, C): one gather
         ends = np.cumsum(np.count_nonzero(mask, axis=1)).tolist()
         return [ReducedTrack(frames[a:b], kept[a:b]) for a, b in zip([0] + ends[:-1], ends)]
 

@@ -1,4 +1,4 @@
-"""Writing a :class:`~autorig.gltf.model.GltfAsset` as one binary glTF (.glb) with pygltflib.
+"""Writing a :class:`~autorig.gltf.model.GltfAsset` as one binary glTF (.glb).
 
 Layout of every file (stable, so the same asset always gives the same bytes)::
 
@@ -16,11 +16,18 @@ Every accessor has its own buffer view, each starting on a 4-byte boundary; vert
 index views carry their target. Only accessors that need them (POSITION, animation inputs)
 have min/max, computed from the stored float32 values. The generator is
 ``"autorig <version>"``; nothing depends on time, paths or dictionary order.
+
+The JSON chunk is built here as plain dictionaries, written as pygltflib writes its documents
+(properties in the order of its classes' fields, absent and empty ones left out, compact
+separators): the same bytes for a fraction of the time its object-to-dict conversion takes.
+pygltflib supplies the constants, and reads files back (:mod:`autorig.gltf.read`).
 """
 
 from __future__ import annotations
 
+import json
 import os
+import struct
 from pathlib import Path
 
 import numpy as np
@@ -68,25 +75,51 @@ def write_glb(asset: GltfAsset, path: str | os.PathLike) -> Path:
 
 def glb_bytes(asset: GltfAsset) -> bytes:
     """The complete .glb for ``asset`` (deterministic). Raises GltfError listing every problem."""
-    return b"".join(build_gltf(asset).save_to_bytes())
+    document, blob = build_gltf(asset)
+    return glb_container(document, blob)
+
+
+def glb_container(document: dict, blob: bytes) -> bytes:
+    """A .glb from its JSON ``document`` and binary ``blob`` (4-byte aligned views): the 12-byte header,
+    the JSON chunk padded with spaces to 4 bytes, the BIN chunk."""
+    text = json.dumps(_without_empty(document), separators=(",", ":"), allow_nan=False).encode("utf-8")
+    text += b" " * (-len(text) % 4)
+    length = 12 + 8 + len(text) + 8 + len(blob)
+    return b"".join([b"glTF", struct.pack("<III", 2, length, len(text)), b"JSON", text,
+                     struct.pack("<I", len(blob)), b"BIN\0", blob])
+
+
+def _without_empty(properties: dict) -> dict:
+    """``properties`` without the absent (None) and empty (``[]``, ``{}``, ``""``) values, recursively
+    through objects and lists of objects (glTF leaves such properties out; pygltflib's rule)."""
+    for key, value in list(properties.items()):
+        if value is None or (hasattr(value, "__iter__") and len(value) == 0):
+            del properties[key]
+        elif isinstance(value, dict) and key != "extensions":
+            _without_empty(value)
+        elif isinstance(value, list):
+            for item in value:
+                if isinstance(item, dict):
+                    _without_empty(item)
+    return properties
 
 
 class _Buffer:
-    """The single binary buffer: appends 4-byte-aligned views and accessors to a GLTF2."""
+    """The single binary buffer: appends 4-byte-aligned views and accessors (glTF JSON objects)."""
 
-    def __init__(self, gltf: gl.GLTF2):
-        self.gltf = gltf
+    def __init__(self):
+        self.views: list[dict] = []
+        self.accessors: list[dict] = []
         self.chunks: list[bytes] = []
         self.length = 0
         self._shared: dict[bytes, int] = {}
 
     def view(self, data: bytes, target: int | None) -> int:
-        self.gltf.bufferViews.append(gl.BufferView(buffer=0, byteOffset=self.length, byteLength=len(data),
-                                                   target=target))
+        self.views.append({"buffer": 0, "byteOffset": self.length, "byteLength": len(data), "target": target})
         pad = -len(data) % 4
         self.chunks.append(data + b"\0" * pad)
         self.length += len(data) + pad
-        return len(self.gltf.bufferViews) - 1
+        return len(self.views) - 1
 
     def accessor(self, array: np.ndarray, *, width: int, target: int | None = None, normalized: bool = False,
                  min_max: bool = False, shared: bool = False) -> int:
@@ -97,14 +130,14 @@ class _Buffer:
         if shared and key in self._shared:
             return self._shared[key]
         rows = array.reshape(-1, width)
-        acc = gl.Accessor(bufferView=self.view(data, target), componentType=_COMPONENT[array.dtype],
-                          count=rows.shape[0], type=_TYPE_BY_WIDTH[width], normalized=True if normalized else None)
+        acc = {"bufferView": self.view(data, target), "byteOffset": 0, "componentType": _COMPONENT[array.dtype],
+               "normalized": True if normalized else None, "count": rows.shape[0], "type": _TYPE_BY_WIDTH[width]}
         if min_max:
             # Exact float32 values as Python floats: the validator compares them bit for bit.
-            acc.min = [float(x) for x in rows.min(axis=0)]
-            acc.max = [float(x) for x in rows.max(axis=0)]
-        self.gltf.accessors.append(acc)
-        index = len(self.gltf.accessors) - 1
+            acc["max"] = rows.max(axis=0).tolist()
+            acc["min"] = rows.min(axis=0).tolist()
+        self.accessors.append(acc)
+        index = len(self.accessors) - 1
         if shared:
             self._shared[key] = index
         return index
@@ -113,8 +146,9 @@ class _Buffer:
         return b"".join(self.chunks)
 
 
-def build_gltf(asset: GltfAsset) -> gl.GLTF2:
-    """The pygltflib document with its binary blob set. Raises GltfError before building anything."""
+def build_gltf(asset: GltfAsset) -> tuple[dict, bytes]:
+    """The glTF JSON document (properties in glTF's usual order, absent ones None) and its binary
+    blob. Raises GltfError before building anything."""
     problems = ProblemList()
     skel = check_skeleton(problems, asset.skeleton)
     problems.raise_if_any(GltfError)
@@ -122,42 +156,37 @@ def build_gltf(asset: GltfAsset) -> gl.GLTF2:
     anims = _prepare_animations(problems, asset, skel)
     problems.raise_if_any(GltfError)
 
-    gltf = gl.GLTF2(asset=gl.Asset(generator=GENERATOR, version="2.0"), scene=0)
-    buf = _Buffer(gltf)
+    buf = _Buffer()
     j = skel.count
+    nodes = [_joint_node(skel, i) for i in range(j)]
     for i in range(j):
-        gltf.nodes.append(_joint_node(skel, i))
-    for i in range(j):
-        children = [int(c) for c in np.flatnonzero(skel.parents == i)]
-        gltf.nodes[i].children = children
-    scene_nodes = [int(i) for i in np.flatnonzero(skel.parents < 0)]
+        nodes[i]["children"] = np.flatnonzero(skel.parents == i).tolist()
+    scene_nodes = np.flatnonzero(skel.parents < 0).tolist()
+    meshes, skins = [], []
     if mesh_data is not None:
-        mesh_node = j
-        scene_nodes.append(mesh_node)
-        _add_mesh(gltf, buf, asset.mesh, mesh_data)
-    gltf.scenes.append(gl.Scene(name=asset.name, nodes=scene_nodes))
-    for anim in anims:
-        _add_animation(gltf, buf, anim, mesh_node=j)
-    if asset.extras:
-        gltf.extras = dict(asset.extras)
+        scene_nodes.append(j)
+        _add_mesh(meshes, skins, nodes, buf, asset.mesh, mesh_data)
+    animations = [_animation(buf, anim, mesh_node=j) for anim in anims]
     blob = buf.blob()
-    gltf.buffers.append(gl.Buffer(byteLength=len(blob)))
-    gltf.set_binary_blob(blob)
-    return gltf
+    document = {
+        "extras": dict(asset.extras) if asset.extras else None,
+        "accessors": buf.accessors, "animations": animations,
+        "asset": {"generator": GENERATOR, "version": "2.0"},
+        "bufferViews": buf.views, "buffers": [{"byteLength": len(blob)}],
+        "meshes": meshes, "nodes": nodes, "scene": 0, "scenes": [{"name": asset.name, "nodes": scene_nodes}],
+        "skins": skins,
+    }
+    return document, blob
 
 
-def _joint_node(skel, i: int) -> gl.Node:
+def _joint_node(skel, i: int) -> dict:
     """A joint node with only its non-default TRS components."""
-    node = gl.Node(name=skel.names[i])
     t, r, s = skel.translation[i], skel.rotation[i], skel.scale[i]
-    as_json = lambda v: [float(x) + 0.0 for x in v]  # noqa: E731  (+ 0.0 turns -0.0 into 0.0)
-    if np.any(t != 0):
-        node.translation = as_json(t)
-    if np.any(r != (0.0, 0.0, 0.0, 1.0)):
-        node.rotation = as_json(r)
-    if np.any(s != 1):
-        node.scale = as_json(s)
-    return node
+    as_json = lambda v: (np.asarray(v, dtype=np.float64) + 0.0).tolist()  # noqa: E731  (+ 0.0: -0.0 → 0.0)
+    return {"rotation": as_json(r) if np.any(r != (0.0, 0.0, 0.0, 1.0)) else None,
+            "translation": as_json(t) if np.any(t != 0) else None,
+            "scale": as_json(s) if np.any(s != 1) else None,
+            "children": None, "name": skel.names[i]}
 
 
 # --------------------------------------------------------------------------- mesh
@@ -242,37 +271,39 @@ def _prepare_mesh(problems: ProblemList, mesh: SkinnedMesh, skel) -> dict | None
     return out
 
 
-def _add_mesh(gltf: gl.GLTF2, buf: _Buffer, mesh: SkinnedMesh, data: dict) -> None:
-    attrs = gl.Attributes(POSITION=buf.accessor(data["positions"], width=3, target=gl.ARRAY_BUFFER, min_max=True))
+def _add_mesh(meshes: list, skins: list, nodes: list, buf: _Buffer, mesh: SkinnedMesh, data: dict) -> None:
+    """Mesh 0, skin 0 and the mesh node (appended to ``nodes``), their data into ``buf``."""
+    attrs = {"POSITION": buf.accessor(data["positions"], width=3, target=gl.ARRAY_BUFFER, min_max=True)}
     if "normals" in data:
-        attrs.NORMAL = buf.accessor(data["normals"], width=3, target=gl.ARRAY_BUFFER)
+        attrs["NORMAL"] = buf.accessor(data["normals"], width=3, target=gl.ARRAY_BUFFER)
     if "uvs" in data:
-        attrs.TEXCOORD_0 = buf.accessor(data["uvs"], width=2, target=gl.ARRAY_BUFFER)
+        attrs["TEXCOORD_0"] = buf.accessor(data["uvs"], width=2, target=gl.ARRAY_BUFFER)
     skin: SkinWeights = data["skin"]
     normalized = skin.format != "float"
     for s in range(skin.joints.shape[1] // 4):
         cols = slice(4 * s, 4 * s + 4)
-        setattr(attrs, f"JOINTS_{s}", buf.accessor(skin.joints[:, cols], width=4, target=gl.ARRAY_BUFFER))
-        setattr(attrs, f"WEIGHTS_{s}", buf.accessor(skin.weights[:, cols], width=4, target=gl.ARRAY_BUFFER,
-                                                    normalized=normalized))
-    prim = gl.Primitive(attributes=attrs, mode=gl.TRIANGLES,
-                        indices=buf.accessor(data["indices"], width=1, target=gl.ELEMENT_ARRAY_BUFFER))
-    gmesh = gl.Mesh(name=mesh.name, primitives=[prim])
+        attrs[f"JOINTS_{s}"] = buf.accessor(skin.joints[:, cols], width=4, target=gl.ARRAY_BUFFER)
+        attrs[f"WEIGHTS_{s}"] = buf.accessor(skin.weights[:, cols], width=4, target=gl.ARRAY_BUFFER,
+                                             normalized=normalized)
+    prim = {"attributes": attrs,
+            "indices": buf.accessor(data["indices"], width=1, target=gl.ELEMENT_ARRAY_BUFFER),
+            "mode": gl.TRIANGLES, "targets": None}
+    gmesh = {"extras": None, "primitives": [prim], "weights": None, "name": mesh.name}
     if data["targets"]:
-        prim.targets = []
+        prim["targets"] = []
         for dp, dn in data["targets"]:
             tgt = {"POSITION": buf.accessor(dp, width=3, target=gl.ARRAY_BUFFER, min_max=True)}
             if dn is not None:
                 tgt["NORMAL"] = buf.accessor(dn, width=3, target=gl.ARRAY_BUFFER)
-            prim.targets.append(tgt)
-        gmesh.weights = [float(t.default_weight) for t in mesh.morph_targets]
-        gmesh.extras = {"targetNames": [t.name for t in mesh.morph_targets]}
-    gltf.meshes.append(gmesh)
+            prim["targets"].append(tgt)
+        gmesh["extras"] = {"targetNames": [t.name for t in mesh.morph_targets]}
+        gmesh["weights"] = [float(t.default_weight) for t in mesh.morph_targets]
+    meshes.append(gmesh)
     # Column vectors in numpy; glTF stores each matrix column-major, i.e. the transpose row by row.
     ibm = np.ascontiguousarray(np.transpose(data["ibm"], (0, 2, 1)), dtype=np.float32)
-    gltf.skins.append(gl.Skin(joints=list(range(ibm.shape[0])), skeleton=data["skeleton_root"],
-                              inverseBindMatrices=buf.accessor(ibm, width=16)))
-    gltf.nodes.append(gl.Node(name=mesh.name, mesh=0, skin=0))
+    skins.append({"inverseBindMatrices": buf.accessor(ibm, width=16), "skeleton": data["skeleton_root"],
+                  "joints": list(range(ibm.shape[0]))})
+    nodes.append({"mesh": 0, "skin": 0, "name": mesh.name})
 
 
 # --------------------------------------------------------------------------- animations
@@ -328,24 +359,23 @@ def _prepare_animations(problems: ProblemList, asset: GltfAsset, skel) -> list:
     return out
 
 
-def _add_animation(gltf: gl.GLTF2, buf: _Buffer, anim, mesh_node: int) -> None:
+def _animation(buf: _Buffer, anim, mesh_node: int) -> dict:
+    """One glTF animation, its keys into ``buf``."""
     name, channels, morph, loop = anim
-    ganim = gl.Animation(name=name, samplers=[], channels=[])
-    if loop is not None:  # glTF has no loop flag: extras are where applications put their own data
-        ganim.extras = {"loop": loop}
+    samplers, targets = [], []
+    # glTF has no loop flag: extras are where applications put their own data
+    ganim = {"extras": None if loop is None else {"loop": loop}, "name": name, "channels": targets,
+             "samplers": samplers}
 
     def sampler(track: PreparedTrack, width: int) -> int:
         inp = buf.accessor(track.times, width=1, min_max=True, shared=True)
         rows = track.output_rows()
         out = buf.accessor(rows.reshape(-1) if width == 1 else rows, width=width)
-        ganim.samplers.append(gl.AnimationSampler(input=inp, output=out, interpolation=track.interpolation))
-        return len(ganim.samplers) - 1
+        samplers.append({"input": inp, "interpolation": track.interpolation, "output": out})
+        return len(samplers) - 1
 
     for joint, path, track in channels:
-        s = sampler(track, PATH_WIDTH[path])
-        ganim.channels.append(gl.AnimationChannel(sampler=s, target=gl.AnimationChannelTarget(node=joint, path=path)))
-    if morph is not None:
-        s = sampler(morph, 1)  # weights: targets × keys scalars
-        ganim.channels.append(gl.AnimationChannel(
-            sampler=s, target=gl.AnimationChannelTarget(node=mesh_node, path="weights")))
-    gltf.animations.append(ganim)
+        targets.append({"sampler": sampler(track, PATH_WIDTH[path]), "target": {"node": joint, "path": path}})
+    if morph is not None:  # weights: targets × keys scalars
+        targets.append({"sampler": sampler(morph, 1), "target": {"node": mesh_node, "path": "weights"}})
+    return ganim

@@ -39,7 +39,6 @@ for driven keys); tangents are slopes in value per unit of that input.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import cached_property
 
 import numpy as np
 
@@ -90,12 +89,14 @@ def infinity_code(kind) -> int:
 
 
 def _codes(kinds, n: int) -> np.ndarray:
-    """One tangent type for every key, or a sequence of n -> (n,) int array."""
+    """One tangent type for every key, or a sequence of n -> (n,) int8 array (Maya's codes fit a
+    byte; one type for every key is one byte broadcast, read-only, so a long clip's curves hold
+    no code arrays)."""
     if isinstance(kinds, (str, int, np.integer)):
-        return np.full(n, tangent_code(kinds), dtype=np.int64)
+        return np.broadcast_to(np.int8(tangent_code(kinds)), (n,))
     if isinstance(kinds, np.ndarray) and kinds.dtype.kind in "iu" and kinds.shape == (n,):
-        return kinds.astype(np.int64, copy=False)  # already codes (AnimCurve.from_keys passes them)
-    codes = np.array([tangent_code(k) for k in kinds], dtype=np.int64)
+        return kinds  # already codes (AnimCurve.from_keys passes them)
+    codes = np.array([tangent_code(k) for k in kinds], dtype=np.int8)
     if codes.shape != (n,):
         raise ValueError(f"expected {n} tangent types, got {codes.shape[0]}")
     return codes
@@ -235,9 +236,14 @@ def _span_polynomials(t, v, in_slope, out_slope, out_types, in_types):
     return c
 
 
-def _evaluate_inside(q, t, v, coeffs, out_types):
-    """Evaluate query times ``q`` (any shape) already clipped to [t[0], t[-1]], from the spans'
-    cubics ``coeffs (n-1, 4)`` (:func:`_span_polynomials`)."""
+def _evaluate_inside(q, t, v, in_slope, out_slope, out_types, in_types):
+    """Evaluate query times ``q`` (any shape) already clipped to [t[0], t[-1]]. Only the spans
+    the queries reach have their cubics built (:func:`_span_polynomials`): a long curve sampled
+    chunk by chunk builds each span about once and keeps none."""
+    first, last = _span_window(q, t)
+    keys = slice(first, last + 2)
+    t, v, out_types = t[keys], v[keys], out_types[keys]
+    coeffs = _span_polynomials(t, v, in_slope[keys], out_slope[keys], out_types, in_types[keys])
     n = t.shape[0]
     k = np.clip(np.searchsorted(t, q, side="right") - 1, 0, n - 2)
     s = q - t[k]
@@ -251,17 +257,26 @@ def _evaluate_inside(q, t, v, coeffs, out_types):
     return np.where(q >= t[-1], v[-1], value)
 
 
+def _span_window(q, t) -> tuple[int, int]:
+    """The first and last span ``(k0, k1)`` that queries ``q`` (clipped to [t[0], t[-1]]) fall in,
+    for keys ``t (n,)``, n >= 2 (every span when a query is NaN)."""
+    n = t.shape[0]
+    lo, hi = (q.min(), q.max()) if q.size else (t[0], t[0])
+    if not lo <= hi:  # NaN
+        return 0, n - 2
+    first, last = np.searchsorted(t, [lo, hi], side="right") - 1
+    return int(min(max(first, 0), n - 2)), int(min(max(last, 0), n - 2))
+
+
 def evaluate_curve(query, times, values, in_slope, out_slope, in_types="auto", out_types="auto",
-                   pre_infinity="constant", post_infinity="constant", *, span_coefficients=None):
+                   pre_infinity="constant", post_infinity="constant"):
     """Evaluate an animCurve at every query time at once.
 
     ``query``: any shape (frames, or a driver's values). ``times``, ``values``,
     ``in_slope``, ``out_slope``: ``(n,)`` keys (slopes from :func:`compute_slopes`).
     ``in_types``/``out_types``: as for :func:`compute_slopes` (step/stepnext/linear
     spans are decided by them). Returns float64 of ``query``'s shape; a curve
-    without keys evaluates to 0, a single key to its value. ``span_coefficients``: the
-    spans' cubics if already known (:attr:`AnimCurve.span_coefficients`), so a long curve
-    evaluated chunk by chunk does not rebuild them for every chunk.
+    without keys evaluates to 0, a single key to its value.
     """
     q = np.asarray(query, dtype=np.float64)
     t = np.asarray(times, dtype=np.float64)
@@ -281,9 +296,7 @@ def evaluate_curve(query, times, values, in_slope, out_slope, in_types="auto", o
 
     mapped, cycles = _wrap(q, t0, t1, pre, post)
     inside = np.clip(mapped, t0, t1)
-    if span_coefficients is None:
-        span_coefficients = _span_polynomials(t, v, in_slope, out_slope, kout, kin)
-    value = _evaluate_inside(inside, t, v, span_coefficients, kout)
+    value = _evaluate_inside(inside, t, v, in_slope, out_slope, kout, kin)
     if pre == 4 or post == 4:
         # cycleRelative: each cycle is offset by the curve's total change
         use = ((cycles < 0) & (pre == 4)) | ((cycles > 0) & (post == 4))
@@ -317,7 +330,9 @@ class AnimCurve:
     def from_keys(cls, times, values, tangent="auto", *, in_tangent=None, out_tangent=None,
                   in_fixed=None, out_fixed=None, pre_infinity="constant", post_infinity="constant"):
         """Keys ``(n,)``; ``tangent`` sets both sides unless ``in_tangent``/``out_tangent`` do.
-        Keys are sorted by time (stable), as Maya keeps them."""
+        Keys are sorted by time (stable), as Maya keeps them. Arrays are kept as given where they
+        need no change (so the components of a clip channel share one array of key times), and
+        the in-slopes serve as out-slopes where they are equal."""
         t = np.asarray(times, dtype=np.float64).reshape(-1)
         v = np.asarray(values, dtype=np.float64).reshape(-1)
         if t.shape != v.shape:
@@ -325,23 +340,18 @@ class AnimCurve:
         n = t.shape[0]
         kin = _codes(tangent if in_tangent is None else in_tangent, n)
         kout = _codes(tangent if out_tangent is None else out_tangent, n)
-        order = np.argsort(t, kind="stable")
-        fi = None if in_fixed is None else np.asarray(in_fixed, dtype=np.float64)[order]
-        fo = None if out_fixed is None else np.asarray(out_fixed, dtype=np.float64)[order]
-        t, v, kin, kout = t[order], v[order], kin[order], kout[order]
+        fi = None if in_fixed is None else np.asarray(in_fixed, dtype=np.float64)
+        fo = None if out_fixed is None else np.asarray(out_fixed, dtype=np.float64)
+        if np.any(t[1:] < t[:-1]):
+            order = np.argsort(t, kind="stable")
+            fi = None if fi is None else fi[order]
+            fo = None if fo is None else fo[order]
+            t, v, kin, kout = t[order], v[order], kin[order], kout[order]
         sin, sout = compute_slopes(t, v, kin, kout, fi, fo)
+        if np.array_equal(sin, sout):
+            sout = sin
         return cls(t, v, kin, kout, sin, sout, infinity_code(pre_infinity), infinity_code(post_infinity))
-
-    @cached_property
-    def span_coefficients(self) -> np.ndarray | None:
-        """Each span's cubic ``(n-1, 4)``, built once (None with fewer than two keys)."""
-        if self.times.shape[0] < 2:
-            return None
-        n = self.times.shape[0]
-        return _span_polynomials(self.times, self.values, self.in_slope, self.out_slope,
-                                 _codes(self.out_types, n), _codes(self.in_types, n))
 
     def __call__(self, query) -> np.ndarray:
         return evaluate_curve(query, self.times, self.values, self.in_slope, self.out_slope,
-                              self.in_types, self.out_types, self.pre_infinity, self.post_infinity,
-                              span_coefficients=self.span_coefficients)
+                              self.in_types, self.out_types, self.pre_infinity, self.post_infinity)

@@ -216,7 +216,7 @@ def test_compute_slopes_matches_one_type_per_key():
     assert sin[3] == 0.0                                  # auto: flat at the end
 
 
-def test_a_curve_evaluated_in_chunks_equals_one_evaluation_and_builds_its_spans_once():
+def test_a_curve_evaluated_in_chunks_equals_one_evaluation_and_builds_its_spans_once(monkeypatch):
     from autorig.math import keys as K
 
     rng = np.random.default_rng(7)
@@ -224,11 +224,56 @@ def test_a_curve_evaluated_in_chunks_equals_one_evaluation_and_builds_its_spans_
     curve = K.AnimCurve.from_keys(times, rng.normal(size=400), "spline", post_infinity="cycleRelative")
     query = np.linspace(times[0] - 5, times[-1] + 50, 5000)
     whole = curve(query)
-    # the spans' cubics are built once and kept (a long clip is sampled in many chunks)
-    assert curve.span_coefficients is curve.span_coefficients
+    # each chunk builds only the spans its queries reach (a long clip is sampled in many chunks)
+    built = []
+    span_polynomials = K._span_polynomials
+    monkeypatch.setattr(K, "_span_polynomials", lambda t, *rest: built.append(len(t) - 1) or span_polynomials(t, *rest))
     chunks = np.concatenate([curve(query[a:a + 333]) for a in range(0, len(query), 333)])
     np.testing.assert_array_equal(chunks, whole)
+    built.clear()
+    inside = np.linspace(times[0], times[-1], 5000)
+    chunks = np.concatenate([curve(inside[a:a + 333]) for a in range(0, len(inside), 333)])
+    assert sum(built) <= len(times) - 1 + len(built)   # every span once (neighbouring windows share one)
+    np.testing.assert_array_equal(chunks, curve(inside))
     # and equal the stateless function, which builds them itself
     np.testing.assert_array_equal(whole, K.evaluate_curve(query, curve.times, curve.values, curve.in_slope,
                                                           curve.out_slope, curve.in_types, curve.out_types,
                                                           curve.pre_infinity, curve.post_infinity))
+
+
+def test_span_windows_give_every_query_its_own_span_even_with_nan_repeated_times_and_stepnext():
+    """Queries reaching only some spans (one at a time, a NaN among them, keys with a repeated time and
+    a stepnext span) evaluate as one query over every span does."""
+    from autorig.math import keys as K
+
+    times = np.array([0.0, 1.0, 1.0, 3.0, 4.0, 7.0])
+    curve = K.AnimCurve.from_keys(times, [0.0, 2.0, -1.0, 5.0, 4.0, 1.0], "spline",
+                                  out_tangent=["spline", "spline", "stepnext", "linear", "spline", "spline"])
+    query = np.linspace(-1.0, 8.0, 91)
+    whole = curve(query)
+    one_by_one = np.array([curve(q[None])[0] for q in query])
+    np.testing.assert_array_equal(one_by_one, whole)
+    with_nan = curve(np.concatenate([[np.nan], query]))
+    assert np.isnan(with_nan[0])
+    np.testing.assert_array_equal(with_nan[1:], whole)
+    assert curve(np.zeros(0)).shape == (0,)
+
+
+def test_clip_curves_share_key_times_codes_and_equal_slopes():
+    """A channel's components share their key times; one tangent type for every key is one byte; the
+    in-slopes serve as the out-slopes where they are equal (auto); none of it changes a value."""
+    from autorig.math import keys as K
+
+    times = np.arange(0.0, 50.0, 5.0)
+    values = np.sin(times)[:, None] * [1.0, 2.0, 3.0]
+    curves = [K.AnimCurve.from_keys(times, values[:, c], "auto") for c in range(3)]
+    assert all(np.shares_memory(c.times, curves[0].times) for c in curves)
+    assert curves[0].in_types.dtype == np.int8 and curves[0].in_types.strides == (0,)
+    assert curves[0].out_slope is curves[0].in_slope
+    sin, sout = compute_slopes(times, values[:, 1], "auto", "auto")
+    np.testing.assert_array_equal(curves[1].in_slope, sin)
+    np.testing.assert_array_equal(curves[1].out_slope, sout)
+    # unsorted keys are sorted, and their arrays then are the curve's own
+    shuffled = K.AnimCurve.from_keys(times[::-1], values[::-1, 0], "linear")
+    np.testing.assert_array_equal(shuffled.times, times)
+    np.testing.assert_array_equal(shuffled(times + 2.5), K.AnimCurve.from_keys(times, values[:, 0], "linear")(times + 2.5))
