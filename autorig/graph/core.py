@@ -75,6 +75,7 @@ class _Node:
 
 
 _MISSING = object()  # "no stored value" (None is a valid stored value for data attributes)
+_SOURCE = object()   # plan lookup key prefix: (_SOURCE, input name) -> the input's unchanged output source
 
 
 def _as_float(value):
@@ -531,7 +532,8 @@ class Graph:
         plan = ctx.plan
         if plan is None:
             inp = Inputs(node_name, lambda name: self._resolve_name(node, name, ctx),
-                         lambda name: self._multi_values(node, name, ctx), ctx.carry.setdefault(task, {}))
+                         lambda name: self._multi_values(node, name, ctx), ctx.carry.setdefault(task, {}),
+                         lambda name: self._source_outputs(self._output_source(node, name), ctx))
         else:
             lookups = plan.lookups.get(node_name)
             if lookups is None:
@@ -543,8 +545,14 @@ class Graph:
                     lookup = lookups[name] = self._compile_input(node, name, plan)
                 return lookup(ctx)
 
+            def source(name):
+                key = (_SOURCE, name)
+                if key not in lookups:
+                    lookups[key] = self._output_source(node, name)
+                return self._source_outputs(lookups[key], ctx)
+
             inp = Inputs(node_name, resolve, lambda name: self._plan_multi_values(node, name, ctx, plan, lookups),
-                         ctx.carry.setdefault(task, {}))
+                         ctx.carry.setdefault(task, {}), source)
         inp.wanted = outs
         try:
             result = node.impl.compute(inp)
@@ -557,6 +565,29 @@ class Graph:
         self.compute_count += 1
         node.computes += 1
         return result
+
+    def _output_source(self, node: _Node, name: str):
+        """``(task, output attribute)`` whose value input ``name`` of ``node`` is, unchanged (a whole
+        connection from a plain output plug, no unit or type conversion), or None."""
+        conns = self._in[node.name].get(name)
+        if not conns or len(conns) != 1 or None not in conns:
+            return None
+        conn = conns[None]
+        s = conn.src
+        if (not s.output or s.index is not None or s.child is not None or s.comp is not None or conn.factor != 1.0
+                or _CONVERSIONS.get(conn.dst.attr.type) is not None):
+            return None
+        return (s.node, self._nodes[s.node].info.group_of_output[s.top]), s.top
+
+    def _source_outputs(self, source, ctx: _Context):
+        """``(outputs, attribute, node type)`` of an :meth:`_output_source` in this pass, or None."""
+        if source is None:
+            return None
+        task, top = source
+        outputs = ctx.values.get(task)
+        if outputs is None:
+            outputs = ctx.fallback(task) if ctx.fallback else self._cache[task]
+        return outputs, top, self._nodes[task[0]].impl
 
     def _resolve_name(self, node: _Node, name: str, ctx: _Context) -> Any:
         attrs, _ = node.attr_tables()
@@ -651,13 +682,11 @@ class Graph:
             if not comps:
                 return value
             frames = np.broadcast_shapes(value.shape[:-1], *(np.shape(v) for v in comps.values()))
-            if len(comps) == value.shape[-1]:  # every component replaced: nothing of the base to copy
-                value = np.empty(frames + value.shape[-1:])
-            else:
-                value = np.array(np.broadcast_to(value, frames + value.shape[-1:]), dtype=np.float64)
-            for c, v in comps.items():
-                value[..., c] = v
-            return value
+            whole = np.empty(frames + value.shape[-1:])
+            for c in range(value.shape[-1]):  # each component written once, from its part or the base
+                part = comps.get(c)
+                whole[..., c] = value[..., c] if part is None else part
+            return whole
 
         return assembled
 

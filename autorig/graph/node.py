@@ -21,6 +21,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from autorig.errors import GraphError, did_you_mean
+from autorig.math import affine_inverse, is_rigid, rigid_inverse
 
 #: Shape of one value of each attribute type (no frame axis). ``None`` marks
 #: types whose values are Python objects (strings and geometry data).
@@ -160,12 +161,21 @@ class NodeType:
     An output may be returned as a zero-argument callable: the graph calls it
     only if something reads that output (transforms return their inverse
     matrices this way). ``inp.wanted`` names the outputs this call must produce.
+
+    Matrix facts travel with the values: a compute may return, under the key
+    :data:`RIGID`, the names of its matrix outputs that are rigid (rotation and
+    translation only) for every frame, as proven by its inputs' structure (not
+    by a numeric test); ``inverse_outputs`` pairs a matrix output with the
+    output holding its inverse. Readers ask ``inp.rigid(name)`` and
+    ``inp.inverse(name)``.
     """
 
     type_name: ClassVar[str] = ""
     attributes: ClassVar[tuple[Attr, ...]] = ()
     #: output name -> input names that affect it; unlisted outputs depend on all inputs.
     affects: ClassVar[dict[str, tuple[str, ...]]] = {}
+    #: matrix output -> the output holding its inverse (``worldMatrix`` -> ``worldInverseMatrix``)
+    inverse_outputs: ClassVar[dict[str, str]] = {}
     #: filled by ``register_node``
     _info: ClassVar["TypeInfo"]
 
@@ -243,21 +253,30 @@ def _ensure_builtin_nodes() -> None:
     from autorig.graph import nodes  # noqa: F401  (registers the built-in node types)
 
 
+#: Key of a compute result listing its matrix outputs that are rigid for every frame (see NodeType).
+RIGID = "<rigid>"
+
+
 class Inputs:
     """What a node's ``compute`` sees: its input values, resolved lazily.
 
     ``inp["blender"]`` is an array (constant or frames-first); ``inp.multi(name)``
     lists the existing elements of a multi attribute as ``(index, value)``
     pairs sorted by index (compound elements are dicts child -> value);
-    ``inp.carry`` persists across the frame chunks of one evaluation.
+    ``inp.carry`` persists across the frame chunks of one evaluation;
+    ``inp.rigid(name)`` and ``inp.inverse(name)`` use what the node upstream of a
+    matrix input knows about it.
     """
 
-    __slots__ = ("_resolve", "_multi", "_cache", "carry", "node", "wanted")
+    __slots__ = ("_resolve", "_multi", "_source", "_cache", "carry", "node", "wanted")
 
-    def __init__(self, node: str, resolve, multi, carry: dict):
+    def __init__(self, node: str, resolve, multi, carry: dict, source=None):
         self.node = node
         self._resolve = resolve
         self._multi = multi
+        # name -> (source node's outputs, source attribute, its type) when the input is an output's
+        # value, unchanged (a whole connection, no conversion); else None
+        self._source = source
         self._cache: dict[str, Any] = {}
         self.carry = carry
         self.wanted: frozenset[str] = frozenset()  # the outputs this compute must produce
@@ -271,3 +290,37 @@ class Inputs:
 
     def multi(self, name: str) -> list[tuple[int, Any]]:
         return self._multi(name)
+
+    def rigid(self, name: str) -> bool:
+        """Whether matrix input ``name`` is rigid for every frame: its source output was declared
+        rigid (:data:`RIGID`), or it is one constant matrix that :func:`autorig.math.is_rigid`."""
+        source = self._source(name) if self._source is not None else None
+        if source is not None:
+            outputs, attr, _impl = source
+            return attr in outputs.get(RIGID, ())
+        value = self[name]
+        return isinstance(value, np.ndarray) and value.shape == (4, 4) and is_rigid(value)
+
+    def inverse(self, name: str):
+        """A zero-argument callable giving the inverse of matrix input ``name`` (``(4,4)`` or
+        ``(F,4,4)``): its source node's inverse output when it has one (computed once for all
+        readers, e.g. every child's ``parentInverseMatrix`` is the parent's
+        ``worldInverseMatrix``), else the rigid or the affine inverse of the value."""
+        source = self._source(name) if self._source is not None else None
+        if source is not None:
+            outputs, attr, impl = source
+            inverse_name = impl.inverse_outputs.get(attr)
+            if inverse_name is not None and inverse_name in outputs:
+                return lambda: _read_output(outputs, inverse_name)
+        value = self[name]
+        if self.rigid(name):
+            return lambda: rigid_inverse(value)
+        return lambda: affine_inverse(value)
+
+
+def _read_output(outputs: dict, name: str) -> Any:
+    """``outputs[name]``, computing a lazily returned output once (it is kept for other readers)."""
+    value = outputs[name]
+    if callable(value):
+        value = outputs[name] = value()
+    return value

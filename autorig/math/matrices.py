@@ -27,6 +27,7 @@ __all__ = [
     "decompose",
     "compose",
     "rigid_inverse",
+    "is_rigid",
     "affine_inverse",
     "inverse3",
     "matrix_product",
@@ -307,14 +308,40 @@ def _apply3(a, v):
 
 
 def rigid_inverse(m) -> np.ndarray:
-    """Inverse of rigid (rotation + translation) ``m (..., 4, 4)``: ``[Rᵀ, -Rᵀt]``. Wrong for scaled matrices."""
+    """Inverse of rigid (rotation + translation) ``m (..., 4, 4)``: ``[Rᵀ, -Rᵀt]``. Wrong for scaled matrices.
+
+    The transpose is one gather of the 16 entries (a strided ``swapaxes`` copy is slower); it also
+    puts ``t`` in the bottom row, where ``-Rᵀt`` reads it before that row is reset.
+    """
     m = _f(m)
-    rt = np.swapaxes(m[..., :3, :3], -1, -2)
-    out = np.zeros(m.shape[:-2] + (4, 4))
-    out[..., :3, :3] = rt
-    out[..., :3, 3] = -_apply3(rt, m[..., :3, 3])
+    out = np.take(m.reshape(-1, 16), _TRANSPOSED, axis=1).reshape(m.shape)
+    t0, t1, t2 = out[..., 3, 0].copy(), out[..., 3, 1].copy(), out[..., 3, 2].copy()
+    for i in range(3):  # row i of Rᵀ is column i of R
+        x = out[..., i, 0] * t0
+        x += out[..., i, 1] * t1
+        x += out[..., i, 2] * t2
+        np.negative(x, out=out[..., i, 3])
+    out[..., 3, :3] = 0.0
     out[..., 3, 3] = 1.0
     return out
+
+
+#: Row-major positions of the transpose of a flattened 4×4.
+_TRANSPOSED = np.arange(16).reshape(4, 4).T.ravel()
+
+#: How far from orthonormal (max |RᵀR − I|) a constant matrix may be and still count as rigid:
+#: a few rounding steps of a composed rotation, so its rigid inverse is exact to rounding.
+RIGID_TOLERANCE = 1e-14
+
+
+def is_rigid(m) -> bool:
+    """Whether one constant ``m (4, 4)`` is rigid: bottom row (0, 0, 0, 1) and an orthonormal 3×3
+    (within :data:`RIGID_TOLERANCE`), so that :func:`rigid_inverse` inverts it."""
+    m = _f(m)
+    if m.shape != (4, 4) or m[3].tolist() != [0.0, 0.0, 0.0, 1.0]:
+        return False
+    a = m[:3, :3]
+    return bool(np.isfinite(a).all()) and float(np.abs(a.T @ a - np.eye(3)).max()) <= RIGID_TOLERANCE
 
 
 def _components(m, rows: int, cols: int) -> list:

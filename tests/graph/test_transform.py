@@ -313,3 +313,115 @@ def test_transform_world_matrix_for_any_mix_of_animated_inputs(seed):
                                    rp, rpt, sp, spt).T
         np.testing.assert_allclose(np.broadcast_to(out, (frames, 4, 4))[f], pick("parentMatrix", pm) @ local,
                                    atol=1e-11)
+
+
+# --- inverses: rigid where the structure proves it, shared between a parent and its children ----
+
+def _rigidity_graph(rng, scaled: str | None, ssc: bool, frames: int):
+    """world_grp (transform, sometimes sheared) > a (joint) > b (joint) > c1, c2 (joints), random
+    rotate orders, orients, rotate axes; ``scaled`` names the one node given a non-uniform scale
+    (animated for joints, so the children's inverseScale is animated too). Returns graph and inputs."""
+    g = Graph()
+    g.create_node("transform", "world_grp")
+    for name in ("a", "b", "c1", "c2"):
+        g.create_node("joint", name)
+    g.parent("a", "world_grp")
+    g.parent("b", "a")
+    g.parent("c1", "b")
+    g.parent("c2", "b")
+    inputs = {}
+    g.set_attr("world_grp.translate", rng.normal(size=3))
+    g.set_attr("world_grp.rotate", rng.uniform(-180, 180, 3))
+    for i, name in enumerate(("a", "b", "c1", "c2")):
+        g.set_attr(f"{name}.rotateOrder", ORDERS[int(rng.integers(6))])
+        g.set_attr(f"{name}.translate", rng.normal(size=3))
+        g.set_attr(f"{name}.jointOrient", rng.uniform(-90, 90, 3))
+        g.set_attr(f"{name}.rotateAxis", rng.uniform(-30, 30, 3) if i % 2 else np.zeros(3))
+        g.set_attr(f"{name}.segmentScaleCompensate", ssc)
+        inputs[f"{name}.rotate"] = rng.uniform(-180, 180, (frames, 3))
+    if scaled == "world_grp":
+        g.set_attr("world_grp.scale", rng.uniform(0.5, 2.0, 3))
+        g.set_attr("world_grp.shear", rng.uniform(-0.3, 0.3, 3))
+    elif scaled is not None:
+        inputs[f"{scaled}.scale"] = rng.uniform(0.5, 2.0, (frames, 3))
+    return g, inputs
+
+
+_INVERSE_PLUGS = [f"{n}.{a}" for n in ("a", "b", "c1", "c2") for a in ("worldMatrix", "worldInverseMatrix",
+                                                                       "parentInverseMatrix")]
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_inverse_matrices_are_exact_for_rigid_scaled_and_compensated_chains(seed):
+    """Every inverse output against np.linalg.inv of the evaluated world matrices, whether the chain
+    is rigid (transpose inverses) or has non-uniform, animated scale or shear somewhere (affine ones),
+    with segment scale compensation on and off."""
+    rng = np.random.default_rng(300 + seed)
+    scaled = [None, "world_grp", "a", "b", "c1", None][seed % 6]
+    g, inputs = _rigidity_graph(rng, scaled, ssc=seed % 4 != 3, frames=6)
+    out = g.evaluate(_INVERSE_PLUGS + ["world_grp.worldMatrix", "b.inverseMatrix", "b.matrix"], inputs=inputs)
+    parents = {"a": "world_grp", "b": "a", "c1": "b", "c2": "b"}
+    for name, parent in parents.items():
+        world = np.broadcast_to(out[f"{name}.worldMatrix"], (6, 4, 4))
+        parent_world = np.broadcast_to(out[f"{parent}.worldMatrix"], (6, 4, 4))
+        np.testing.assert_allclose(out[f"{name}.worldInverseMatrix"], np.linalg.inv(world), atol=1e-10)
+        np.testing.assert_allclose(out[f"{name}.parentInverseMatrix"], np.linalg.inv(parent_world), atol=1e-10)
+    np.testing.assert_allclose(out["b.inverseMatrix"], np.linalg.inv(out["b.matrix"]), atol=1e-10)
+    # the single-pose (lazy) path agrees
+    g2, _ = _rigidity_graph(np.random.default_rng(300 + seed), scaled, ssc=seed % 4 != 3, frames=6)
+    for p, v in inputs.items():
+        g2.set_attr(p, v[0])
+    for inverse, matrix in (("c1.worldInverseMatrix", "c1.worldMatrix"), ("c2.parentInverseMatrix", "b.worldMatrix")):
+        np.testing.assert_allclose(g2.get_attr(inverse), np.linalg.inv(g2.get_attr(matrix)), atol=1e-10)
+
+
+def _rigid_outputs(g, node):
+    from autorig.graph.node import RIGID
+    g.get_attr(f"{node}.worldMatrix")
+    task = (node, g._nodes[node].info.group_of_output["worldMatrix"])
+    return g._cache[task][RIGID]
+
+
+@pytest.mark.parametrize("scaled, rigid", [
+    (None, {"a", "b", "c1", "c2"}),
+    ("world_grp", set()),            # a scaled, sheared root: nothing below it is proven rigid
+    ("a", set()),                    # b compensates a's scale (ssc), but only a numeric test could tell
+    ("b", {"a"}),
+    ("c1", {"a", "b", "c2"}),
+])
+def test_rigidity_is_proven_from_structure(scaled, rigid):
+    g, inputs = _rigidity_graph(np.random.default_rng(7), scaled, ssc=True, frames=1)
+    for p, v in inputs.items():
+        g.set_attr(p, v[0])
+    proven = {n for n in ("a", "b", "c1", "c2") if "worldMatrix" in _rigid_outputs(g, n)}
+    assert proven == rigid
+
+
+def test_children_share_their_parents_world_inverse():
+    g, inputs = _rigidity_graph(np.random.default_rng(8), "b", ssc=True, frames=1)
+    for p, v in inputs.items():
+        g.set_attr(p, v[0])
+    b_inverse = g.get_attr("b.worldInverseMatrix")
+    assert g.get_attr("c1.parentInverseMatrix") is b_inverse
+    assert g.get_attr("c2.parentInverseMatrix") is b_inverse
+    np.testing.assert_allclose(b_inverse @ g.get_attr("b.worldMatrix"), np.eye(4), atol=1e-12)
+
+
+def test_parent_inverse_of_an_unconnected_or_converted_parent_matrix():
+    """No DAG parent: the stored parentMatrix is inverted (rigid when it is one constant rigid
+    matrix, else affine), exactly."""
+    rng = np.random.default_rng(9)
+    g = Graph()
+    g.create_node("joint", "j")
+    rigid = np.eye(4)
+    rigid[:3, :3] = np.linalg.qr(rng.normal(size=(3, 3)))[0]
+    rigid[:3, 3] = rng.normal(size=3)
+    general = _random_affine(rng)
+    for m in (rigid, general):
+        g.set_attr("j.parentMatrix", m)
+        np.testing.assert_allclose(g.get_attr("j.parentInverseMatrix"), np.linalg.inv(m), atol=1e-12)
+        np.testing.assert_allclose(g.get_attr("j.worldInverseMatrix"), np.linalg.inv(g.get_attr("j.worldMatrix")),
+                                   atol=1e-12)
+    frames = np.stack([general, rigid])
+    out = g.evaluate(["j.parentInverseMatrix"], inputs={"j.parentMatrix": frames})
+    np.testing.assert_allclose(out["j.parentInverseMatrix"], np.linalg.inv(frames), atol=1e-12)

@@ -251,3 +251,28 @@ def test_affine_inverse_batch_with_a_singular_row_and_constant():
     np.testing.assert_allclose(inv[2, :3, :3], pinv, atol=1e-12)
     np.testing.assert_allclose(inv[2, :3, 3], -pinv @ m[2, :3, 3], atol=1e-12)
     np.testing.assert_allclose(inv[..., 3, :], np.broadcast_to([0.0, 0.0, 0.0, 1.0], (5, 4)))
+
+
+def test_rigid_inverse_matches_the_affine_inverse_for_any_batch_shape():
+    from autorig.math import euler_to_matrix
+    rng = np.random.default_rng(4)
+    for lead in ((), (7,), (2, 3)):
+        m = compose(rng.normal(size=lead + (3,)), euler_to_matrix(rng.uniform(-3, 3, lead + (3,)), "zxy"))
+        np.testing.assert_allclose(rigid_inverse(m), np.linalg.inv(m), atol=1e-12)
+        assert rigid_inverse(m).shape == lead + (4, 4)
+    assert np.array_equal(rigid_inverse(np.eye(4)), np.eye(4))
+
+
+def test_is_rigid_accepts_rotations_and_translations_only():
+    from autorig.math import euler_to_matrix, is_rigid
+    rng = np.random.default_rng(5)
+    r = euler_to_matrix(rng.uniform(-3, 3, 3), "yxz")
+    assert is_rigid(compose(rng.normal(size=3), r))
+    assert is_rigid(compose(None, r @ np.diag([1.0, 1.0, -1.0])))   # a mirror is orthonormal: Rᵀ inverts it
+    assert not is_rigid(compose(None, r, [1.0, 1.0, 1.0 + 1e-9]))
+    assert not is_rigid(compose(None, r, None, [1e-9, 0.0, 0.0]))
+    projective = np.eye(4)
+    projective[3, 0] = 0.5
+    assert not is_rigid(projective)
+    assert not is_rigid(np.full((4, 4), np.nan))
+    assert not is_rigid(np.broadcast_to(np.eye(4), (2, 4, 4)))

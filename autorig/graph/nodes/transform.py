@@ -19,8 +19,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from autorig.graph.node import Attr, NodeType, register_node
-from autorig.math import affine_inverse, euler_to_matrix, matrix_product, shear_matrix3, ROTATION_ORDERS
+from autorig.graph.node import RIGID, Attr, NodeType, register_node
+from autorig.math import affine_inverse, euler_to_matrix, matrix_product, rigid_inverse, shear_matrix3, ROTATION_ORDERS
 
 _ORDER = tuple(ROTATION_ORDERS)
 
@@ -182,21 +182,38 @@ def _differs(v: np.ndarray, value: float) -> bool:
 
 
 class _DagNode(NodeType):
-    """Shared output logic of transforms and joints: world, inverse and parent-inverse matrices."""
+    """Shared output logic of transforms and joints: world, inverse and parent-inverse matrices.
+
+    Rigidity is proven from structure, never tested per frame: the local matrix is rigid when the
+    node's own inputs hold no scale or shear (:meth:`local_is_rigid`), the world matrix when the
+    local is and the parent matrix is (a rigid DAG parent says so, see :data:`RIGID`). Rigid
+    matrices take the transpose inverse; the others the affine one. A child's
+    ``parentInverseMatrix`` is its parent's ``worldInverseMatrix``, computed once for all children.
+    """
+
+    inverse_outputs = {"matrix": "inverseMatrix", "worldMatrix": "worldInverseMatrix"}
 
     def local_matrix(self, inp, parent: np.ndarray | None = None) -> np.ndarray:  # pragma: no cover - abstract
         """The local matrix (…,4,4), or ``parent @ local`` for a ``parent`` (4,4)/(…,4,4)."""
         raise NotImplementedError
 
+    def local_is_rigid(self, inp) -> bool:  # pragma: no cover - abstract
+        """Whether the local matrix is rotation and translation only for every frame."""
+        raise NotImplementedError
+
     def compute(self, inp):
         # Inverses are returned as thunks: the graph computes them only if something reads them.
         out = {}
+        rigid = set()
         wanted = inp.wanted
         if "parentInverseMatrix" in wanted:
-            parent = inp["parentMatrix"]
-            out["parentInverseMatrix"] = lambda: affine_inverse(parent)
+            out["parentInverseMatrix"] = inp.inverse("parentMatrix")
+            if inp.rigid("parentMatrix"):
+                rigid.add("parentInverseMatrix")
         if wanted & {"matrix", "inverseMatrix", "worldMatrix", "worldInverseMatrix"}:
             world_wanted = wanted & {"worldMatrix", "worldInverseMatrix"}
+            local_rigid = self.local_is_rigid(inp)
+            world_rigid = local_rigid and bool(world_wanted) and inp.rigid("parentMatrix")
             parent = inp["parentMatrix"] if world_wanted else None
             inherits = inp["inheritsTransform"] if world_wanted else None
             if world_wanted and not wanted & {"matrix", "inverseMatrix"} and inherits.all():
@@ -205,15 +222,25 @@ class _DagNode(NodeType):
             else:
                 local = self.local_matrix(inp)
                 out["matrix"] = local
-                out["inverseMatrix"] = lambda: affine_inverse(local)
+                out["inverseMatrix"] = _inverse_thunk(local, local_rigid)
+                if local_rigid:
+                    rigid.update(("matrix", "inverseMatrix"))
                 if world_wanted:
                     world = matrix_product(parent, local)
                     if not inherits.all():
                         world = np.where(np.asarray(inherits)[..., None, None], world, local)
             if world_wanted:
                 out["worldMatrix"] = world
-                out["worldInverseMatrix"] = lambda: affine_inverse(world)
+                out["worldInverseMatrix"] = _inverse_thunk(world, world_rigid)
+                if world_rigid:
+                    rigid.update(("worldMatrix", "worldInverseMatrix"))
+        out[RIGID] = frozenset(rigid)
         return out
+
+
+def _inverse_thunk(m: np.ndarray, rigid: bool):
+    """The inverse of ``m`` (…,4,4), computed when called: the transpose form when ``m`` is rigid."""
+    return (lambda: rigid_inverse(m)) if rigid else (lambda: affine_inverse(m))
 
 
 _TRANSFORM_LOCAL = ("translate", "rotate", "scale", "shear", "rotateOrder", "rotateAxis", "rotatePivot",
@@ -259,6 +286,10 @@ class Transform(_DagNode):
                            + (rot_axis @ (sp + st - rp)[..., None])[..., 0])
         return _compose_local(rotation, translation, right=inner, col_scale=scale, parent=parent)
 
+    def local_is_rigid(self, inp) -> bool:
+        # pivots only move the origin; rotate and rotateAxis are rotations
+        return not (_differs(inp["scale"], 1.0) or _differs(inp["shear"], 0.0))
+
 
 _JOINT_LOCAL = ("translate", "rotate", "scale", "rotateOrder", "rotateAxis", "jointOrient",
                 "segmentScaleCompensate", "inverseScale")
@@ -296,6 +327,12 @@ class Joint(_DagNode):
         return _compose_local(rotation, inp["translate"], left=_euler_factor(inp["jointOrient"]),
                               right=_euler_factor(inp["rotateAxis"]), row_scale=compensation,
                               col_scale=_unless_unit(inp["scale"]), parent=parent)
+
+    def local_is_rigid(self, inp) -> bool:
+        # jointOrient, rotate and rotateAxis are rotations; scale and the compensation IS are not
+        if _differs(inp["scale"], 1.0):
+            return False
+        return not (inp["segmentScaleCompensate"].any() and _differs(inp["inverseScale"], 1.0))
 
 
 @register_node
