@@ -20,6 +20,8 @@ import numpy as np
 
 from autorig.errors import GraphError
 from autorig.math import nurbs
+from autorig.math.triangles import nearest_triangle, triangle_barycentric, triangle_distance2, triangle_table
+from autorig.math.vectors import cross
 
 FORMS = ("open", "closed", "periodic")
 
@@ -319,24 +321,34 @@ class NurbsSurfaceData:
         same as the global search's (never farther: doubtful frames fall back to it), only
         cheaper. Without a frame axis of at least ``2·stride`` frames, or when the solved frames'
         parameters jump about (median step over 5% of the domain: not a smooth motion), the
-        global search for every frame. ``partials`` as for :meth:`closest_point`.
+        global search for every frame (the solved ones keep theirs). ``partials`` as for
+        :meth:`closest_point`.
         """
         q = np.asarray(points, dtype=np.float64)
         surface_frames = self.frames
         lead = np.broadcast_shapes(q.shape[:-1], () if surface_frames is None else (surface_frames,))
         if len(lead) != 1 or lead[0] < 2 * stride:
             return self.closest_point(q, partials=partials)
-        sub_q = q[::stride] if q.ndim == 2 else q
-        sub = self if surface_frames is None else replace(
-            self, cvs=self.cvs[::stride], weights=None if self.weights is None or self.weights.ndim == 2
-            else self.weights[::stride])
-        u_s, v_s, _, _ = sub.closest_point(sub_q)
+
+        def global_search(frames):      # the global search over some frames only
+            sub = self if surface_frames is None else replace(
+                self, cvs=self.cvs[frames], weights=None if self.weights is None or self.weights.ndim == 2
+                else self.weights[frames])
+            return sub.closest_point(q[frames] if q.ndim == 2 else q, partials=partials)
+
         solved = np.arange(0, lead[0], stride)
-        u_s, v_s = np.broadcast_to(u_s, solved.shape), np.broadcast_to(v_s, solved.shape)
+        first = global_search(solved)
+        u_s, v_s = np.broadcast_to(first[0], solved.shape), np.broadcast_to(first[1], solved.shape)
         (ulo, uhi), (vlo, vhi) = self.domain_u, self.domain_v
         jump = np.abs(np.diff(u_s)) / (uhi - ulo) + np.abs(np.diff(v_s)) / (vhi - vlo)
-        if np.median(jump) > 0.05:      # not coherent (queries jump about): warm starts would not help
-            return self.closest_point(q, partials=partials)
+        if np.median(jump) > 0.05:      # not coherent (queries jump about): warm starts would not help,
+            others = np.flatnonzero(np.arange(lead[0]) % stride)     # so the global search for the rest
+            out = []
+            for part, rest in zip(first, global_search(others)):
+                whole = np.empty(lead + part.shape[1:])
+                whole[solved], whole[others] = part, rest
+                out.append(whole)
+            return tuple(out)
         # Catmull–Rom in time between the solved frames (error ~stride³): a smooth rider's guess
         # is then usually within Newton's tolerance already (one evaluation per frame)
         guess = nurbs.interpolate_strided(u_s, stride, lead[0]), nurbs.interpolate_strided(v_s, stride, lead[0])
@@ -397,22 +409,48 @@ class MeshData:
         normals = self.normals
         if normals is not None and normals.ndim == 3:
             normals = normals[frames]
-        return replace(self, vertices=self.vertices[frames], normals=normals)
+        return self._same_topology(replace(self, vertices=self.vertices[frames], normals=normals))
+
+    def _same_topology(self, other: "MeshData") -> "MeshData":
+        """``other`` (a mesh with these faces) given the topology tables already built here."""
+        for name in _TOPOLOGY_CACHES:
+            if name in self.__dict__:
+                other.__dict__[name] = self.__dict__[name]
+        return other
 
     @cached_property
     def vertex_normals(self) -> np.ndarray:
         """Given normals, else area-weighted face normals summed per vertex (…, V, 3), unit or zero."""
-        if self.normals is not None:
-            n = self.normals
-        else:
-            a, b, c = (self.vertices[..., self.faces[:, k], :] for k in range(3))
-            fn = np.moveaxis(np.cross(b - a, c - a), -2, 0)        # (T, …, 3), length = 2·area
-            acc = np.zeros((self.vertices.shape[-2], *fn.shape[1:]))
-            for k in range(3):                                     # 3 scatter-adds, not a per-vertex loop
-                np.add.at(acc, self.faces[:, k], fn)
-            n = np.moveaxis(acc, 0, -2)
-        length = np.linalg.norm(n, axis=-1, keepdims=True)
-        return np.where(length > 1e-300, n / np.maximum(length, 1e-300), 0.0)
+        n = self._summed_face_normals() if self.normals is None else self.normals
+        length = np.sqrt(np.einsum("...i,...i->...", n, n))[..., None]
+        out = np.empty(n.shape)                                    # C order, whatever n's layout
+        if (length > 1e-300).all():
+            return np.divide(n, length, out=out)
+        return np.divide(n, np.maximum(length, 1e-300), out=out) * (length > 1e-300)
+
+    def _summed_face_normals(self) -> np.ndarray:
+        """Σ over the faces around each vertex of ``(b − a) × (c − a)`` (length 2·area): (…, V, 3).
+
+        One sparse product with :attr:`_vertex_face_sum` for every frame at once: the frames
+        ride along as columns of a ``(V, F·3)`` vertex table."""
+        v = self.vertices
+        n_v, n_t = v.shape[-2], len(self.faces)
+        rows = v if v.ndim == 2 else np.ascontiguousarray(np.moveaxis(v, 0, 1)).reshape(n_v, -1)
+        a, b, c = (np.take(rows, self.faces[:, k], axis=0).reshape(n_t, -1, 3) for k in range(3))
+        b -= a
+        c -= a
+        n = self._vertex_face_sum @ cross(b, c).reshape(n_t, -1)          # (V, F·3)
+        return n if v.ndim == 2 else np.moveaxis(n.reshape(n_v, -1, 3), 0, 1)
+
+    @cached_property
+    def _vertex_face_sum(self):
+        """The vertex–face incidence (V, T) as a scipy CSR matrix: row v has a 1 for each face
+        around vertex v (a face listing v twice sums twice, as its zero normal does no harm)."""
+        from scipy.sparse import csr_matrix
+
+        n_t = len(self.faces)
+        corner_of = (self.faces.T.ravel(), np.tile(np.arange(n_t), 3))
+        return csr_matrix((np.ones(3 * n_t), corner_of), shape=(self.vertices.shape[-2], n_t))
 
     def transformed(self, matrix) -> "MeshData":
         m = np.asarray(matrix, dtype=np.float64)
@@ -423,7 +461,7 @@ class MeshData:
             lin = m[..., :3, :3]
             inv_t = np.swapaxes(np.linalg.inv(lin), -1, -2)
             normals = np.einsum("...ij,...nj->...ni", inv_t, self.normals)
-        return MeshData(_transform_points(m, self.vertices), self.faces, self.uvs, normals)
+        return self._same_topology(MeshData(_transform_points(m, self.vertices), self.faces, self.uvs, normals))
 
     @cached_property
     def _tree(self):
@@ -437,9 +475,9 @@ class MeshData:
 
     @cached_property
     def _triangles(self) -> np.ndarray:
-        """Per-triangle frames and in-plane shapes (19, T) (:func:`_triangle_table`; constant meshes)."""
-        v = self.vertices
-        return _triangle_table(*(np.ascontiguousarray(v[self.faces[:, k]].T) for k in range(3)))
+        """Per-triangle frames and in-plane shapes (19, T) (:func:`autorig.math.triangle_table`;
+        constant meshes)."""
+        return triangle_table(*(self.vertices[self.faces[:, k]] for k in range(3)))
 
     @cached_property
     def _grid(self) -> "_ClosestTriangleGrid":
@@ -473,7 +511,7 @@ class MeshData:
             flat = q.reshape(-1, 3)
             qc = [np.ascontiguousarray(flat[:, i]) for i in range(3)]
             face = self._closest_constant(flat)
-            bary = _triangle_barycentric(self._triangles, face, *qc)
+            bary = triangle_barycentric(self._triangles, face, qc)
             corners = np.take(self._face_corners, face, axis=1)         # (24, n)
         else:
             lead = np.broadcast_shapes(q.shape[:-1], (self.frames,))
@@ -487,11 +525,11 @@ class MeshData:
     @cached_property
     def _vertex_faces(self):
         """The faces around each vertex (start (V,), count (V,), faces (3T,)), listed as
-        :attr:`vertex_normals` sums them: faces where it is corner 0, then 1, then 2."""
-        corner_major = self.faces.T.ravel()
-        order = np.argsort(corner_major, kind="stable")
-        count = np.bincount(corner_major, minlength=self.vertices.shape[-2])
-        return np.cumsum(count) - count, count, order % len(self.faces)
+        :attr:`vertex_normals` sums them: in face order."""
+        corners = self.faces.ravel()
+        order = np.argsort(corners, kind="stable")
+        count = np.bincount(corners, minlength=self.vertices.shape[-2])
+        return np.cumsum(count) - count, count, order // 3
 
     def _normals_at(self, frame: np.ndarray, ids: np.ndarray) -> np.ndarray:
         """``vertex_normals[frame, ids]`` (n, k, 3) of an animated mesh for frames (n,) and
@@ -533,29 +571,17 @@ class MeshData:
         k = min(8, n_tri)
         while len(todo):
             if 4 * k >= n_tri:      # nearly everything is a candidate: test all triangles
-                step = max(1, 200_000 // n_tri)                          # bounded memory
-                for start in range(0, len(todo), step):
-                    rows = todo[start:start + step]
-                    face[rows] = self._closest_of(q[rows], np.broadcast_to(np.arange(n_tri), (len(rows), n_tri)))[0]
+                face[todo] = nearest_triangle(self._triangles, q[todo])[0]
                 break
             dist, idx = tree.query(q[todo], k=k)
             dist, idx = dist.reshape(len(todo), -1), idx.reshape(len(todo), -1)
-            f, d2 = self._closest_of(q[todo], np.sort(idx, axis=1))
+            f, d2 = nearest_triangle(self._triangles, q[todo], np.sort(idx, axis=1))
             face[todo] = f
             # Triangles beyond the k-th centroid are at least dist_k - radius away.
             done = dist[:, -1] - radius >= np.sqrt(d2)
             todo = todo[~done]
             k = min(4 * k, n_tri)
         return face
-
-    def _closest_of(self, q: np.ndarray, faces: np.ndarray):
-        """The first closest of each point's candidate faces (n, k), sorted: (face (n,), d² (n,))."""
-        n, k = faces.shape
-        d2 = _triangle_distance2(self._triangles, faces.ravel(), *(np.repeat(q[:, i], k) for i in range(3)))
-        d2 = d2.reshape(n, k)
-        best = np.argmin(d2, axis=1)
-        rows = np.arange(n)
-        return faces[rows, best], d2[rows, best]
 
     def _closest_animated(self, q: np.ndarray):
         """q (F, …, 3) against per-frame vertices (F, V, 3): brute force over all triangles,
@@ -570,133 +596,25 @@ class MeshData:
         for start in range(0, frames, per_block):                      # blocks of frames, not one frame each
             sl = slice(start, start + per_block)
             block = self.vertices[sl]
-            table = _triangle_table(*(np.take(block, self.faces[:, k], axis=1).reshape(-1, 3).T for k in range(3)))
+            table = triangle_table(*(np.take(block, self.faces[:, k], axis=1).reshape(-1, 3) for k in range(3)))
             f = table.shape[1] // n_tri
             # Pair (frame j, point p, triangle t) measures table entry j·T + t.
             tri = None if n_pts == 1 else (np.arange(f)[:, None, None] * n_tri
                                            + np.arange(n_tri)).repeat(n_pts, axis=1).ravel()
             pts = qf[sl].reshape(-1, 3)
-            d2 = _triangle_distance2(table, tri, *(np.repeat(pts[:, i], n_tri) for i in range(3)))
+            d2 = triangle_distance2(table, tri, [np.repeat(pts[:, i], n_tri) for i in range(3)])
             best = np.argmin(d2.reshape(f, n_pts, n_tri), axis=-1)     # (f, P)
             face[sl] = best
             entry = (np.arange(f)[:, None] * n_tri + best).ravel()
-            b = _triangle_barycentric(table, entry, *(np.ascontiguousarray(pts[:, i]) for i in range(3)))
+            b = triangle_barycentric(table, entry, np.ascontiguousarray(pts.T))
             bary[:, sl] = b.reshape(3, f, n_pts)
         return face.ravel(), bary.reshape(3, -1)
 
 
-# ------------------------------------------------ closest point on a mesh: kernels and grid
+# ------------------------------------------------ closest point on a mesh: corner data and grid
 
-# Rows of the per-triangle table used by _triangle_distance2 (each (T,) float64): the triangle's
-# orthonormal frame (edge AB direction, in-plane perpendicular toward C, normal), the frame
-# coordinates of corner A, and the triangle in its own plane: A = (0, 0), B = (L, 0), C with
-# y ≥ 0, as unit directions and lengths of the edges AC and BC.
-_TRI_ROWS = ("ex", "ey", "ez", "px", "py", "pz", "nx", "ny", "nz", "ox", "oy", "oz",
-             "ab", "acx", "acy", "ac", "bcx", "bcy", "bc")
-
-
-def _triangle_table(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
-    """The per-triangle table (19, T) of :data:`_TRI_ROWS` for corners ``a, b, c`` given as
-    components (3, T).
-
-    Degenerate triangles get an orthonormal frame too (``frame_from_axes``'s fallbacks), with
-    C on the x axis or at the origin, so they measure as their edges (never NaN).
-    """
-    from autorig.math.matrices import frame_from_axes
-
-    dot = lambda u, v: u[0] * v[0] + u[1] * v[1] + u[2] * v[2]       # noqa: E731
-    e0, e1 = b - a, c - a
-    frame = frame_from_axes(e0.T, e1.T)                                # columns: AB, ⟂ toward C, normal
-    table = np.empty((len(_TRI_ROWS), a.shape[1]))
-    for j in range(3):
-        table[3 * j:3 * j + 3] = frame[:, :, j].T
-    ex, ep, en = table[0:3], table[3:6], table[6:9]
-    cy = dot(ep, e1)
-    below = cy < 0.0
-    if below.any():                                                    # C above AB, also for slivers
-        ep[:, below] *= -1.0
-        en[:, below] *= -1.0
-        cy = np.abs(cy)
-    ab, cx = dot(ex, e0), dot(ex, e1)
-    table[9], table[10], table[11] = dot(ex, a), dot(ep, a), dot(en, a)
-    table[12], table[15], table[18] = ab, np.hypot(cx, cy), np.hypot(cx - ab, cy)
-    for row, (dx, length) in ((13, (cx, table[15])), (16, (cx - ab, table[18]))):
-        # Unit direction of edge AC / BC; a zero-length edge takes the x axis (any unit works).
-        zero = length <= 0.0
-        inv = 1.0 / np.where(zero, 1.0, length) if zero.any() else 1.0 / length
-        table[row], table[row + 1] = np.where(zero, 1.0, dx * inv), cy * inv
-    return table
-
-
-def _triangle_distance2(table: np.ndarray, tri: np.ndarray | None, qx, qy, qz) -> np.ndarray:
-    """Squared distance from points (qx, qy, qz) (each (P,)) to triangles ``tri`` (P,) int of
-    ``table`` (:func:`_triangle_table`; ``tri`` None: the table's own columns, one per
-    point): (P,) float64, one independent pair per entry.
-
-    In each triangle's frame the query is (x, y, z): z is its height over the plane and
-    (x, y) is compared with the flat triangle. Outside it (on the outer side of an edge, or on
-    an edge) the in-plane distance is the nearest of the three edge segments, inside it is 0.
-    Every term is a difference of frame coordinates, so a point on the surface measures ~1e-16,
-    not the √ε of ``|ap|² − projection²``; no branches (component arithmetic on flat arrays).
-    """
-    t = table if tri is None else np.take(table, tri, axis=1)         # (19, P), rows contiguous
-    x = t[0] * qx + t[1] * qy + t[2] * qz - t[9]
-    y = t[3] * qx + t[4] * qy + t[5] * qz - t[10]
-    z = t[6] * qx + t[7] * qy + t[8] * qz - t[11]
-    gap = x - np.clip(x, 0.0, t[12])                                   # edge AB: the x axis, C above
-    best = gap * gap + y * y
-    outside = -y                                                       # how far beyond each edge
-    # Edge AC from A: B lies on its right, so outward is its left.
-    along, h = t[13] * x + t[14] * y, t[13] * y - t[14] * x
-    along -= np.clip(along, 0.0, t[15])
-    np.minimum(best, along * along + h * h, out=best)
-    np.maximum(outside, h, out=outside)
-    # Edge BC from B: A lies on its left, so outward is its right.
-    xb = x - t[12]
-    along, h = t[16] * xb + t[17] * y, t[17] * xb - t[16] * y
-    along -= np.clip(along, 0.0, t[18])
-    np.minimum(best, along * along + h * h, out=best)
-    np.maximum(outside, h, out=outside)
-    best *= outside >= 0.0                                             # inside: the height alone
-    best += z * z
-    return best
-
-
-def _triangle_barycentric(table: np.ndarray, tri: np.ndarray, qx, qy, qz) -> np.ndarray:
-    """Barycentric coordinates (3, n) of the closest point on triangles ``tri`` (n,) of
-    ``table`` to points (qx, qy, qz) (each (n,)), the measure of :func:`_triangle_distance2`:
-    inside the triangle the foot of the perpendicular, else the nearest point of the nearest
-    edge (the first of equals: AB, AC, BC)."""
-    t = np.take(table, tri, axis=1)
-    x = t[0] * qx + t[1] * qy + t[2] * qz - t[9]
-    y = t[3] * qx + t[4] * qy + t[5] * qz - t[10]
-    ab, acx, acy, ac, bcx, bcy, bc = t[12:19]
-    xb = x - ab
-    along_ac, along_bc = acx * x + acy * y, bcx * xb + bcy * y
-    h_ac, h_bc = acx * y - acy * x, bcy * xb - bcx * y                # outward distances
-    s_ab, s_ac, s_bc = np.clip(x, 0.0, ab), np.clip(along_ac, 0.0, ac), np.clip(along_bc, 0.0, bc)
-    d_ab = (x - s_ab) ** 2 + y * y
-    d_ac = (along_ac - s_ac) ** 2 + h_ac * h_ac
-    d_bc = (along_bc - s_bc) ** 2 + h_bc * h_bc
-    t_ab, t_ac, t_bc = _fraction(s_ab, ab), _fraction(s_ac, ac), _fraction(s_bc, bc)
-    on_ac = d_ac < d_ab
-    on_bc = d_bc < np.minimum(d_ab, d_ac)
-    bary = np.empty((3, len(tri)))
-    bary[1] = np.where(on_bc, 1.0 - t_bc, np.where(on_ac, 0.0, t_ab))
-    bary[2] = np.where(on_bc, t_bc, np.where(on_ac, t_ac, 0.0))
-    inside = np.maximum(np.maximum(-y, h_ac), h_bc) < 0.0              # strictly: there ab, acy > 0
-    if inside.any():
-        w = _fraction(y, acy * ac)                                     # C = (acx, acy)·ac
-        np.copyto(bary[1], _fraction(x - w * acx * ac, ab), where=inside)
-        np.copyto(bary[2], w, where=inside)
-    bary[0] = 1.0 - bary[1] - bary[2]
-    return bary
-
-
-def _fraction(s: np.ndarray, n: np.ndarray) -> np.ndarray:
-    """s / n, 0 where n is 0 (a zero-length edge or a flat triangle)."""
-    positive = n > 0
-    return s / n if positive.all() else np.divide(s, n, out=np.zeros_like(s), where=positive)
+# MeshData caches that depend on the faces and vertex count only (shared by frame slices).
+_TOPOLOGY_CACHES = ("_vertex_face_sum", "_vertex_faces")
 
 
 def _corner_rows(positions: np.ndarray, normals: np.ndarray, uvs: np.ndarray | None) -> np.ndarray:
@@ -810,7 +728,7 @@ class _ClosestTriangleGrid:
         # The first candidate bounds the distance; a candidate can only win if its reach
         # minus the point's offset from the center is within that bound.
         first = self.faces[start]
-        d2_first = _triangle_distance2(mesh._triangles, first, *qc)
+        d2_first = triangle_distance2(mesh._triangles, first, qc)
         gap = [c - np.take(center, slot) for c, center in zip(qc, self.center)]
         limit = np.sqrt(d2_first) + np.sqrt(gap[0] * gap[0] + gap[1] * gap[1] + gap[2] * gap[2])
         limit += 1e-9 * (limit + self.half_diagonal)                  # rounding of the bounds
@@ -829,7 +747,7 @@ class _ClosestTriangleGrid:
         if len(more):
             pair, offset = _runs(start + 1, count)
             tri = self.faces[pair]
-            d2 = _triangle_distance2(mesh._triangles, tri, *(np.repeat(c, count) for c in qc))
+            d2 = triangle_distance2(mesh._triangles, tri, [np.repeat(c, count) for c in qc])
             offset = offset[more]                                       # the non-empty runs
             low = np.minimum.reduceat(d2, offset)
             best = np.minimum.reduceat(np.where(d2 <= np.repeat(low, count[more]), tri, len(mesh.faces)), offset)
@@ -854,7 +772,7 @@ class _ClosestTriangleGrid:
             dist, idx = tree.query(centers[todo], k=k)
             dist, idx = dist.reshape(len(todo), -1), idx.reshape(len(todo), -1)
             c = centers[todo]
-            d2 = _triangle_distance2(mesh._triangles, idx.ravel(), *(np.repeat(c[:, i], k) for i in range(3)))
+            d2 = triangle_distance2(mesh._triangles, idx.ravel(), [np.repeat(c[:, i], k) for i in range(3)])
             d = np.sqrt(d2).reshape(idx.shape)
             bound = d.min(axis=1) + 2 * self.half_diagonal + slack      # D + 2h
             # Triangles past the k-th centroid are at least dist_k - radius from the center.

@@ -28,7 +28,8 @@ from .matrices import *  # noqa: F401,F403
 from .quaternions import *  # noqa: F401,F403
 from .euler import *  # noqa: F401,F403
 from .quantize import *  # noqa: F401,F403
-from . import vectors, matrices, quaternions, euler, quantize, components  # noqa: F401
+from .triangles import *  # noqa: F401,F403
+from . import vectors, matrices, quaternions, euler, quantize, components, triangles  # noqa: F401
 
 # ---- Re-exports added by the owners of nurbs.py and keys.py (one line each) ----
 from .nurbs import *  # noqa: F401,F403

@@ -66,7 +66,6 @@ __all__ = [
     "arc_length_at_u",
     "closest_point_on_curve",
     "closest_point_on_surface",
-    "closest_point_on_triangles",
 ]
 
 _EPS = 1e-12
@@ -205,7 +204,27 @@ def _span_index(u: np.ndarray, kn: _Knots) -> np.ndarray:
     spans; clipping to ``n_cv - 1`` makes ``u_max`` use the last non-empty span.
     """
     i = np.searchsorted(kn.full, u, side="right") - 1
-    return np.clip(i, kn.degree, kn.n_cv - 1)
+    return np.minimum(np.maximum(i, kn.degree), kn.n_cv - 1)   # np.clip on integers is slow
+
+
+#: Up to this many spans a parameter's span is counted by comparisons with the interior
+#: breaks (a few passes along the frames), beyond it found by binary search.
+_COMPARE_SPANS = 8
+
+
+def _span_of(u: np.ndarray, breaks: np.ndarray) -> np.ndarray:
+    """Span index (...) intp of parameters ``u`` (...) on span ``breaks`` (S+1,): the number of
+    interior breaks at or below u, i.e. ``clip(searchsorted(breaks, u, "right") - 1, 0, S-1)``."""
+    n_span = len(breaks) - 1
+    if n_span > _COMPARE_SPANS or np.ndim(u) == 0:
+        i = np.searchsorted(breaks, u, side="right") - 1
+        return np.minimum(np.maximum(i, 0), n_span - 1)
+    if n_span == 1:
+        return np.zeros(np.shape(u), dtype=np.intp)
+    s = (u >= breaks[1]).astype(np.intp)
+    for b in breaks[2:-1]:
+        s += u >= b
+    return s
 
 
 def _basis_all_degrees(u: np.ndarray, kn: _Knots) -> list[np.ndarray]:
@@ -291,7 +310,7 @@ def _span_polys_cached(kn: _Knots) -> _SpanPolys:
 def _span_and_powers(u: np.ndarray, sp: "_SpanPolys"):
     """Span index s (...), local t-powers (..., p+1) and 1/h_s (...) at clamped ``u``."""
     p = sp.degree
-    s = np.clip(np.searchsorted(sp.breaks, u, side="right") - 1, 0, len(sp.inv_h) - 1)
+    s = _span_of(u, sp.breaks)
     inv_h = sp.inv_h[s]
     t = (u - sp.breaks[s]) * inv_h
     powers = np.empty(t.shape + (p + 1,))
@@ -517,9 +536,9 @@ def _framed_curve_derivatives(planes: np.ndarray, kn: _Knots, u: np.ndarray, ord
     sp = _span_polys(kn)
     d, n_span, n_coef, n_frames = planes.shape
     p = n_coef - 1
-    span = np.clip(np.searchsorted(sp.breaks, u, side="right") - 1, 0, n_span - 1)
-    t = (u - sp.breaks[span]) * sp.inv_h[span]
+    span = _span_of(u, sp.breaks)
     inv_h = sp.inv_h[span]
+    t = (u - sp.breaks[span]) * inv_h
     flat = planes.reshape(-1)
     base = span * (n_coef * n_frames) + np.arange(n_frames)
     out = np.empty((order + 1, n_frames, d))
@@ -745,6 +764,9 @@ class ArcLengthTable:
     #: (d, S, p, F) power coefficients of C' per span and frame, when the table was built
     #: from per-span polynomials (animated polynomial curves); reused by the exact steps.
     derivative_planes: np.ndarray | None = field(default=None, compare=False, repr=False)
+    #: ``(q (S, 2p-1, F), scale (S, F))``: |C'|² per span and frame (:func:`_square_coefficients`),
+    #: kept with ``derivative_planes`` for the exact steps.
+    square_planes: tuple | None = field(default=None, compare=False, repr=False)
 
     @property
     def length(self) -> np.ndarray:
@@ -775,13 +797,14 @@ def _sample_params_uncached(knots, degree: int, per_span: int) -> np.ndarray:
     return np.concatenate([inner, breaks[-1:]])
 
 
-def _speed_at(cvs, knots, degree, u_const, weights) -> np.ndarray:
-    """|C'(u)| at constant parameter samples u (K,) for every batch, samples first: (K, ...).
+def _speed_at(cvs, knots, degree, u_const, weights, quadrature=None) -> np.ndarray:
+    """|C'(u)| at constant parameter samples u (K,) for every batch, samples first: (K, ...);
+    with ``quadrature`` weights (K,), the weighted sum Σ_k w_k |C'(u_k)| instead: (...).
 
     For a polynomial curve the basis matrix is constant, so one matrix product per
     coordinate (K, n) @ (n, batch) serves every frame (:func:`_speed_blocks`); big batches
-    go through per-span |C'|² polynomials instead (:func:`_speed_from_squares`). Keeping
-    samples first avoids transposing the (K, batch) result.
+    go through per-span |C'|² polynomials instead (:func:`_speed_from_squares`), spans that
+    do not move once. Keeping samples first avoids transposing the (K, batch) result.
     """
     cvs = np.asarray(cvs, dtype=np.float64)
     lead = cvs.shape[:-2]
@@ -791,13 +814,20 @@ def _speed_at(cvs, knots, degree, u_const, weights) -> np.ndarray:
         planes = _coordinate_planes(cvs)                                     # (d, n, B)
         if planes.shape[-1] >= _POLY_SPEED_MIN_BATCH:
             d_coef = _derivative_planes(planes, kn)
-            return _speed_from_squares(u_const, kn, d_coef, _square_coefficients(d_coef)).reshape(
-                (len(u_const),) + lead)
-        b1 = _basis_derivs(np.clip(u_const, kn.lo, kn.hi), kn, 1)[1]      # (K, n)
-        return _speed_blocks(b1, planes).reshape((len(u_const),) + lead)
-    d1 = curve_derivative(cvs[..., None, :, :], knots, degree, u_const, 1,
-                          np.asarray(weights)[..., None, :])
-    return np.moveaxis(np.linalg.norm(d1, axis=-1), -1, 0)
+            moving = _moving_spans(cvs, kn)
+            split = _speed_split(u_const, kn, d_coef, _square_coefficients(d_coef, moving), moving)
+            if quadrature is not None and moving is not None:
+                rows, on_moving, still = split
+                return (quadrature[rows] @ on_moving + quadrature[~rows] @ still).reshape(lead)
+            speed = _speed_rows(split).reshape((len(u_const),) + lead)
+        else:
+            b1 = _basis_derivs(np.clip(u_const, kn.lo, kn.hi), kn, 1)[1]      # (K, n)
+            speed = _speed_blocks(b1, planes).reshape((len(u_const),) + lead)
+    else:
+        d1 = curve_derivative(cvs[..., None, :, :], knots, degree, u_const, 1,
+                              np.asarray(weights)[..., None, :])
+        speed = np.moveaxis(np.linalg.norm(d1, axis=-1), -1, 0)
+    return speed if quadrature is None else np.tensordot(quadrature, speed, axes=1)
 
 
 #: Batches from this size on get |C'| from per-span polynomials of |C'|² (below it the
@@ -815,9 +845,36 @@ def _coordinate_planes(cvs: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(np.transpose(cvs.reshape(-1, n, d), (2, 1, 0)))
 
 
-def _square_coefficients(d_coef: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _moving_spans(cvs: np.ndarray, kn: _Knots) -> np.ndarray | None:
+    """(S,) bool: the spans whose p+1 control points differ between the batch's curves
+    (frames) ``cvs`` (..., n, d); None when all do (nothing to skip). A span that does not
+    move has the same |C'| in every frame, computed once."""
+    flat = cvs.reshape(-1, cvs.shape[-2] * cvs.shape[-1])
+    if len(flat) < 2:
+        return None
+    # Coordinates that move mostly do so within the first frames: only the others are
+    # compared over the whole batch.
+    moving = np.any(flat[1:64] != flat[0], axis=0)
+    if not moving.all():
+        rest = np.flatnonzero(~moving)
+        moving[rest] = np.any(flat[64:, rest] != flat[0, rest], axis=0)
+    moving_cv = moving.reshape(cvs.shape[-2:]).any(axis=-1)                                 # (n,)
+    sp = _span_polys(kn)
+    moving = np.array([moving_cv[f:f + kn.degree + 1].any() for f in sp.first])
+    return None if moving.all() else moving
+
+
+def _square_coefficients(d_coef: np.ndarray, moving: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """|C'(t)|² on every span as power coefficients per frame, from C'\'s (d, S, p, B):
-    ``(q (S, 2p-1, B), scale (S, B))``, scale = Σ|q_m| ≥ max |q(t)| on [0, 1]."""
+    ``(q (S, 2p-1, B), scale (S, B))``, scale = Σ|q_m| ≥ max |q(t)| on [0, 1]. Spans that
+    do not move (``moving`` (S,) False, :func:`_moving_spans`) are computed from the first
+    column only."""
+    if moving is not None:
+        q = np.empty((d_coef.shape[1], 2 * d_coef.shape[2] - 1, d_coef.shape[-1]))
+        scale = np.empty((d_coef.shape[1], d_coef.shape[-1]))
+        q[moving], scale[moving] = _square_coefficients(d_coef[:, moving])
+        q[~moving], scale[~moving] = _square_coefficients(d_coef[:, ~moving, :, :1])
+        return q, scale
     n_span, p = d_coef.shape[1], d_coef.shape[2]
     q = np.zeros((n_span, 2 * p - 1, d_coef.shape[-1]))
     for i in range(p):
@@ -873,6 +930,31 @@ def _speed_from_squares(u_const: np.ndarray, kn: _Knots, d_coef: np.ndarray, squ
     return out
 
 
+def _speed_split(u_const: np.ndarray, kn: _Knots, d_coef: np.ndarray, squares: tuple,
+                 moving: np.ndarray | None):
+    """:func:`_speed_from_squares` with the samples on spans that do not move (``moving``
+    (S,) False, :func:`_moving_spans`) evaluated for the first column only:
+    ``(rows (K,) bool, on moving spans; speed there (K_moving, B); the others' (K - K_moving, 1))``."""
+    if moving is None:
+        return None, _speed_from_squares(u_const, kn, d_coef, squares), None
+    rows = moving[_span_of(u_const, _span_polys(kn).breaks)]
+    q, scale = squares
+    first = (q[..., :1], scale[..., :1])
+    return (rows, _speed_from_squares(u_const[rows], kn, d_coef, squares),
+            _speed_from_squares(u_const[~rows], kn, d_coef[..., :1], first))
+
+
+def _speed_rows(split) -> np.ndarray:
+    """The (K, B) speeds of a :func:`_speed_split` result (still rows copied across columns)."""
+    rows, on_moving, still = split
+    if rows is None:
+        return on_moving
+    out = np.empty((len(rows), on_moving.shape[-1]))
+    out[rows] = on_moving
+    out[~rows] = still
+    return out
+
+
 #: Frames per block in :func:`_speed_blocks`: a (K, block) scratch plane stays in cache.
 _SPEED_BLOCK = 1024
 
@@ -909,6 +991,8 @@ def arc_length_table(cvs, knots, degree: int, samples_per_span: int = 16, weight
     so a cubic span with the default 16 sub-intervals uses 80 nodes (plus 16 for the slopes).
     ``cvs`` (..., n_cv, d) → table with ``s``/``speed`` (..., K). ``span_planes``: the
     animated curve's :func:`span_coefficient_planes`, when already built (C' is read from them).
+    On an animated curve, spans whose control points are the same in every frame (a rig
+    animating some of the CVs) are integrated once and their pieces copied to every frame.
     """
     u = _sample_params(knots, degree, int(samples_per_span))
     cvs = np.asarray(cvs, dtype=np.float64)
@@ -918,7 +1002,7 @@ def arc_length_table(cvs, knots, degree: int, samples_per_span: int = 16, weight
         return ArcLengthTable(u, z, z, cvs, np.asarray(knots, float), int(degree), weights)
     h = np.diff(u)                                                  # (K-1,)
     nodes = (u[:-1, None] + h[:, None] * _GL_X).ravel()             # ((K-1)·5,)
-    d_coef = None
+    d_coef = squares = None
     if weights is None and cvs.ndim == 3 and cvs.shape[0] >= _POLY_SPEED_MIN_BATCH:
         # Animated polynomial curve: |C'|² from per-span polynomials, built once for the
         # nodes and the samples (each in span order), C'\'s coefficients kept for the inversion.
@@ -926,13 +1010,22 @@ def arc_length_table(cvs, knots, degree: int, samples_per_span: int = 16, weight
         _check_cv_count(cvs.shape[-2], kn)
         d_coef = (_derivative_planes(_coordinate_planes(cvs), kn) if span_planes is None
                   else _differentiate_planes(span_planes, kn))       # (d, S, p, F)
-        squares = _square_coefficients(d_coef)
-        g = _speed_from_squares(nodes, kn, d_coef, squares).reshape((len(h), len(_GL_W), -1))   # (K-1, 5, B)
-        knot_speed = _speed_from_squares(u, kn, d_coef, squares)                               # (K, B)
+        # Spans whose control points do not move get their pieces and slopes once.
+        moving = _moving_spans(cvs, kn)
+        squares = _square_coefficients(d_coef, moving)
+        rows, on_moving, still = _speed_split(nodes, kn, d_coef, squares, moving)
+        if rows is None:
+            pieces = _GL_W @ on_moving.reshape((len(h), len(_GL_W), -1))            # (K-1, B)
+        else:
+            rows = rows[::len(_GL_W)]                                               # per piece
+            pieces = np.empty((len(h), on_moving.shape[-1]))
+            pieces[rows] = _GL_W @ on_moving.reshape((-1, len(_GL_W), on_moving.shape[-1]))
+            pieces[~rows] = _GL_W @ still.reshape((-1, len(_GL_W), 1))
+        knot_speed = _speed_rows(_speed_split(u, kn, d_coef, squares, moving))      # (K, B)
     else:
         g = _speed_at(cvs, knots, degree, nodes, weights).reshape((len(h), len(_GL_W), -1))
         knot_speed = _speed_at(cvs, knots, degree, u, weights)
-    pieces = _GL_W @ g                                               # (K-1, B): Σ_g w_g·|C'|, ·h
+        pieces = _GL_W @ g                                           # (K-1, B): Σ_g w_g·|C'|, ·h
     pieces *= h[:, None]
     s = np.empty((len(u), pieces.shape[1]))
     s[0] = 0.0
@@ -942,7 +1035,7 @@ def arc_length_table(cvs, knots, degree: int, samples_per_span: int = 16, weight
     # inversion reads them samples-first (one compare per sample along the frames).
     s = s.T.reshape(lead + (len(u),))
     speed = knot_speed.reshape(len(u), -1).T.reshape(lead + (len(u),))
-    return ArcLengthTable(u, s, speed, cvs, np.asarray(knots, float), int(degree), weights, d_coef)
+    return ArcLengthTable(u, s, speed, cvs, np.asarray(knots, float), int(degree), weights, d_coef, squares)
 
 
 _GL8_X, _GL8_W = np.polynomial.legendre.leggauss(8)
@@ -963,8 +1056,7 @@ def arc_length(cvs, knots, degree: int, weights=None, pieces_per_span: int = 2) 
         return np.zeros(cvs.shape[:-2])
     h = np.diff(u)
     nodes = (u[:-1, None] + h[:, None] * _GL8_X).ravel()
-    speed = _speed_at(cvs, knots, degree, nodes, weights)                 # (pieces·8, ...)
-    return np.tensordot(np.tile(_GL8_W, len(h)) * np.repeat(h, len(_GL8_W)), speed, axes=1)
+    return _speed_at(cvs, knots, degree, nodes, weights, np.tile(_GL8_W, len(h)) * np.repeat(h, len(_GL8_W)))
 
 
 def _hermite_root(s0, s1, v0, v1, h, target, iterations: int = 6):
@@ -1052,9 +1144,7 @@ def u_at_arc_length(table: ArcLengthTable, s, exact_steps: int = 0) -> np.ndarra
         # One table row per frame, stored samples-first (K, F): k counts the interior samples
         # at or below s, one contiguous compare per sample; flat indices k·F + frame.
         by_sample, n_frames = tab_s.T, tab_s.shape[0]
-        k = (by_sample[1] <= s).astype(np.intp) if len(table.u) > 2 else np.zeros(lead, dtype=np.intp)
-        for j in range(2, len(table.u) - 1):
-            k += by_sample[j] <= s
+        k = np.count_nonzero(by_sample[1:-1] <= s, axis=0)
         flat = k * n_frames + np.arange(n_frames)
         rows_s, rows_v = by_sample.reshape(-1), table.speed.T.reshape(-1)
         s0, s1 = rows_s[flat], rows_s[flat + n_frames]
@@ -1130,52 +1220,62 @@ def _differentiate_planes(span_planes: np.ndarray, kn: _Knots) -> np.ndarray:
 def _exact_steps_framed(table: ArcLengthTable, k, u0, u1, u, s0, s, steps: int) -> np.ndarray:
     """The exact Newton steps of :func:`u_at_arc_length` for an animated polynomial curve
     whose frames match the queries: the same iteration (3-point Gauss–Legendre of |C'|
-    over [u0, u], then ``u -= (s(u) - s)/|C'(u)|``, clipped to the table piece), with C'
-    from per-frame span polynomials. All four nodes lie on the span of the piece's start,
+    over [u0, u], then ``u -= (s(u) - s)/|C'(u)|``, clipped to the table piece), with |C'|
+    from per-frame span polynomials of |C'|² (Horner on (F,) arrays; where they cancel,
+    from C' itself, as the table does). All four nodes lie on the span of the piece's start,
     except u at the piece's end, which reads the next span as a direct evaluation does."""
     kn = _prepare(table.knots, table.degree)
     sp = _span_polys(kn)
     n_span, p = len(sp.inv_h), kn.degree
     planes = (table.derivative_planes if table.derivative_planes is not None
               else _derivative_planes(_coordinate_planes(table.cvs), kn))        # (d, S, p, F)
-    n_frames = planes.shape[-1]
-    flat = planes.reshape(-1)
+    q, scale = table.square_planes if table.square_planes is not None else _square_coefficients(planes)
+    n_frames, n_q = planes.shape[-1], q.shape[1]
+    flat, q_flat, scale_flat = planes.reshape(-1), q.reshape(-1), scale.reshape(-1)
     frame = np.arange(n_frames)
-    piece_span = np.clip(np.searchsorted(sp.breaks, table.u[:-1], side="right") - 1, 0, n_span - 1)
+    piece_span = _span_of(table.u[:-1], sp.breaks)
     span = piece_span[k]                                                         # (F,)
 
-    def coefficients(sp_idx):
-        """[[C'_c coefficient m (F,) for m] for c]: the frames' span polynomials."""
-        base = sp_idx * (p * n_frames) + frame
-        return [[flat[base + (c * n_span * p + m) * n_frames] for m in range(p)] for c in range(planes.shape[0])]
+    def squares(sp_idx):
+        """(|C'|² coefficients m (F,) for m, their scale (F,)): the frames' span polynomials."""
+        base = sp_idx * (n_q * n_frames) + frame
+        return [q_flat[base + m * n_frames] for m in range(n_q)], scale_flat[sp_idx * n_frames + frame]
 
-    def speed(coeffs, t):
+    def speed(sq, sp_idx, t):
         """|C'| at local parameters t (F,) or (3, F) (nodes first: every operation runs along
-        frames): Horner per coordinate."""
-        sq = None
-        for cm in coeffs:
-            v = cm[p - 1] * t + cm[p - 2] if p > 1 else cm[0] + np.zeros(t.shape)
-            for m in range(p - 3, -1, -1):
-                v *= t
-                v += cm[m]
-            v *= v
-            sq = v if sq is None else np.add(sq, v, out=sq)
-        return np.sqrt(sq, out=sq)
+        frames) on the frames' spans ``sp_idx``; ``sq`` = squares(sp_idx)."""
+        coef, sc = sq
+        v = coef[-1] * np.ones(t.shape) if n_q == 1 else coef[-1] * t + coef[-2]
+        for m in range(n_q - 3, -1, -1):
+            v *= t
+            v += coef[m]
+        small = v <= _SQUARE_CANCELLATION * sc
+        if small.any():   # near a cusp: C' by Horner for those entries
+            at = np.nonzero(small)
+            col, tt = at[-1], t[at]
+            base = sp_idx[col] * (p * n_frames) + col
+            total = 0.0
+            for c in range(planes.shape[0]):
+                der = flat[base + (c * n_span * p + p - 1) * n_frames]
+                for m in range(p - 2, -1, -1):
+                    der = der * tt + flat[base + (c * n_span * p + m) * n_frames]
+                total = total + der * der
+            v[at] = total
+        return np.sqrt(v, out=v)
 
-    coeffs = coefficients(span)
+    own = squares(span)
     brk, inv_h = sp.breaks[span], sp.inv_h[span]
     t0 = (u0 - brk) * inv_h                                                      # piece start, local
     for _ in range(steps):
         t = (u - brk) * inv_h
         nodes = t0 + (t - t0) * _GL3_X[:, None]                                  # (3, F)
-        sp_nodes = speed(coeffs, nodes)
-        u_span = np.clip(np.searchsorted(sp.breaks, u, side="right") - 1, 0, n_span - 1)
+        sp_nodes = speed(own, span, nodes)
+        u_span = _span_of(u, sp.breaks)
         moved = u_span != span
         if np.any(moved):   # u at a span break: the next span's polynomial, as curve_derivative reads it
-            own = coefficients(u_span)
-            sp_u = speed(own, (u - sp.breaks[u_span]) * sp.inv_h[u_span])
+            sp_u = speed(squares(u_span), u_span, (u - sp.breaks[u_span]) * sp.inv_h[u_span])
         else:
-            sp_u = speed(coeffs, t)
+            sp_u = speed(own, span, t)
         s_u = s0 + (_GL3_W @ sp_nodes) * (u - u0)
         ok = sp_u > 1e-12
         step = (s_u - s) / (sp_u if ok.all() else np.where(ok, sp_u, 1.0))
@@ -1949,7 +2049,8 @@ class _SurfaceQueries:
         if len(active) < len(idx):
             sd, r = sd[:, :, active], r[active]
         tol_u, tol_v = 1e-7 * (uhi - ulo), 1e-7 * (vhi - vlo)
-        for _ in range(self.iterations):
+        last = np.full(len(idx), np.inf)       # each row's last step taken, in units of the tolerance
+        for iteration in range(self.iterations):
             if not len(active):
                 break
             ua, va = u[active], v[active]
@@ -2012,37 +2113,66 @@ class _SurfaceQueries:
                     x[rest] for x in (du, dv, g_u, g_v, scale_u, scale_v, hold_u, hold_v))
                 trying = np.arange(len(active))
             new_sd, new_r = sd, r
-            for halving in range(30):
-                if halving == 5:
-                    # Five halvings of the Newton step did not help (indefinite or misleading
-                    # curvature): backtrack along the projected steepest descent instead.
-                    du[trying] = np.where(hold_u[trying], 0.0, g_u[trying] / scale_u[trying])
-                    dv[trying] = np.where(hold_v[trying], 0.0, g_v[trying] / scale_v[trying])
-                at = active[trying]
-                cu = clamp_u(u[at] - du[trying], at)
-                cv_ = clamp_v(v[at] - dv[trying], at)
-                c_sd, c_r, c_d2 = self.evaluate(idx[at], cu, cv_)
-                better = c_d2 <= dist2[at] + 1e-13 * (1.0 + dist2[at])   # roundoff slack
-                if halving == 0 and better.all():      # the usual case: every full step improved
+            # Line search: the full step first; where it does not improve, half of it; then in
+            # one evaluation (every such row's candidates at once) Newton steps of 1/4 … 1/64
+            # and projected steepest-descent steps of ×4 … ×1/4 (indefinite or misleading
+            # curvature, or a flat valley where the descent step is short), then shorter descent
+            # steps down to 2^-22; a row takes the best improving candidate of the first round
+            # that has one. A row crawling (from the fourth iteration on, its Newton step less
+            # than 30% shorter than its last: the curvature falls along the way) tries twice
+            # and four times its step too.
+            size = np.maximum(np.abs(du) / tol_u, np.abs(dv) / tol_v)
+            crawl = (size > 0.7 * last[active]) & (iteration >= 3)
+            rounds = [(np.ones(1, dtype=bool), np.ones(1))]
+            if np.any(crawl):
+                rounds.append((np.ones(2, dtype=bool), np.array([2.0, 4.0])))
+            rounds += [(np.ones(1, dtype=bool), np.array([0.5])),
+                       (np.arange(10) < 5, 2.0 ** np.r_[-2:-7:-1, 2:-3:-1]),
+                       (np.zeros(20, dtype=bool), 2.0 ** np.arange(-3, -23, -1))]
+            for newton_try, factor in rounds:
+                expand = factor[0] > 1.0
+                rows = np.flatnonzero(crawl) if expand else trying
+                if not len(rows):
+                    continue
+                if newton_try.all():
+                    step_u, step_v = du[rows] * factor[:, None], dv[rows] * factor[:, None]        # (K, m)
+                else:       # the projected steepest descent, scaled by |S_u|², |S_v|²
+                    grad_u = np.where(hold_u[rows], 0.0, g_u[rows] / scale_u[rows])
+                    grad_v = np.where(hold_v[rows], 0.0, g_v[rows] / scale_v[rows])
+                    step_u = np.where(newton_try[:, None], du[rows], grad_u) * factor[:, None]
+                    step_v = np.where(newton_try[:, None], dv[rows], grad_v) * factor[:, None]
+                at = active[rows]
+                every = np.tile(at, len(factor))
+                cu = clamp_u(np.tile(u[at], len(factor)) - step_u.ravel(), every)
+                cv_ = clamp_v(np.tile(v[at], len(factor)) - step_v.ravel(), every)
+                c_sd, c_r, c_d2 = self.evaluate(idx[every], cu, cv_)
+                # roundoff slack; an expansion must beat the full step already taken
+                bar = dist2[at] if expand else dist2[at] + 1e-13 * (1.0 + dist2[at])
+                better = (c_d2 < np.tile(bar, len(factor)) if expand
+                          else c_d2 <= np.tile(bar, len(factor))).reshape(len(factor), -1)
+                if factor[0] == 1.0 and better.all():  # the usual case: every full step improved
                     u[at], v[at], dist2[at], pos[at] = cu, cv_, c_d2, c_sd[0, 0]
                     partials[0, at], partials[1, at] = c_sd[1, 0], c_sd[0, 1]
                     new_sd, new_r = c_sd, c_r
                     trying = trying[:0]
-                    break
+                    continue
                 if new_sd is sd:
                     new_sd, new_r = sd.copy(), r.copy()
-                ok = trying[better]
-                u[active[ok]], v[active[ok]] = cu[better], cv_[better]
-                dist2[active[ok]] = c_d2[better]
-                pos[active[ok]] = c_sd[0, 0][better]
-                partials[0, active[ok]], partials[1, active[ok]] = c_sd[1, 0][better], c_sd[0, 1][better]
-                new_sd[:, :, ok] = c_sd[:, :, better]
-                new_r[ok] = c_r[better]
-                trying = trying[~better]
-                if not len(trying):
-                    break
-                du[trying] *= 0.5
-                dv[trying] *= 0.5
+                took = better.any(axis=0)
+                first = np.argmin(np.where(better, c_d2.reshape(better.shape), np.inf), axis=0)[took]   # best
+                pick = first * len(at) + np.flatnonzero(took)            # its candidate (tries-major)
+                ok = rows[took]
+                du[ok], dv[ok] = step_u[first, took], step_v[first, took]
+                u[active[ok]], v[active[ok]] = cu[pick], cv_[pick]
+                dist2[active[ok]] = c_d2[pick]
+                pos[active[ok]] = c_sd[0, 0][pick]
+                partials[0, active[ok]], partials[1, active[ok]] = c_sd[1, 0][pick], c_sd[0, 1][pick]
+                new_sd[:, :, ok] = c_sd[:, :, pick]
+                new_r[ok] = c_r[pick]
+                if not expand:
+                    trying = trying[~took]
+                crawl[trying] = False              # expansions only for rows whose full step improved
+            last[active] = np.maximum(np.abs(du) / tol_u, np.abs(dv) / tol_v)
             moved = (np.abs(du) > tol_u) | (np.abs(dv) > tol_v)
             moved[trying] = False
             # a point reaching the query (distance ~0) is done: no further step can improve it
@@ -2224,50 +2354,3 @@ def closest_point_on_surface(cvs, knots_u, knots_v, degree_u: int, degree_v: int
         out += (part[0].reshape(lead + q.shape[-1:]), part[1].reshape(lead + q.shape[-1:]))
     return out
 
-
-def closest_point_on_triangles(points, a, b, c):
-    """Closest point on triangles (a, b, c) to ``points`` (Ericson, Real-Time Collision
-    Detection 5.1.5), fully vectorised.
-
-    All inputs (..., 3) broadcast together. Returns ``(closest (..., 3),
-    barycentric (..., 3))`` with ``closest = Σ bary·(a, b, c)``. Degenerate (zero-area)
-    triangles give a finite point on the triangle, never NaN.
-    """
-    p = np.asarray(points, dtype=np.float64)
-    a, b, c = (np.asarray(x, dtype=np.float64) for x in (a, b, c))
-    dot = lambda x, y: np.einsum("...i,...i->...", x, y)  # noqa: E731
-    ab, ac, ap = b - a, c - a, p - a
-    d1, d2 = dot(ab, ap), dot(ac, ap)
-    bp = p - b
-    d3, d4 = dot(ab, bp), dot(ac, bp)
-    cp = p - c
-    d5, d6 = dot(ab, cp), dot(ac, cp)
-    va = d3 * d6 - d5 * d4
-    vb = d5 * d2 - d1 * d6
-    vc = d1 * d4 - d3 * d2
-
-    def div(x, y):
-        ok = np.abs(y) > 1e-300
-        return np.where(ok, x / np.where(ok, y, 1.0), 0.0)
-
-    # Barycentric (v, w) weigh b and c. Regions are applied from the lowest priority
-    # (face interior) to the highest (vertex A), as Ericson tests them in reverse.
-    denom = va + vb + vc
-    v, w = div(vb, denom), div(vc, denom)
-    e43, e56 = d4 - d3, d5 - d6
-    m = (va <= 0) & (e43 >= 0) & (e56 >= 0)                        # edge BC
-    t = div(e43, e43 + e56)
-    v, w = np.where(m, 1.0 - t, v), np.where(m, t, w)
-    m = (vb <= 0) & (d2 >= 0) & (d6 <= 0)                          # edge AC
-    v, w = np.where(m, 0.0, v), np.where(m, div(d2, d2 - d6), w)
-    m = (d6 >= 0) & (d5 <= d6)                                     # vertex C
-    v, w = np.where(m, 0.0, v), np.where(m, 1.0, w)
-    m = (vc <= 0) & (d1 >= 0) & (d3 <= 0)                          # edge AB
-    v, w = np.where(m, div(d1, d1 - d3), v), np.where(m, 0.0, w)
-    m = (d3 >= 0) & (d4 <= d3)                                     # vertex B
-    v, w = np.where(m, 1.0, v), np.where(m, 0.0, w)
-    m = (d1 <= 0) & (d2 <= 0)                                      # vertex A
-    v, w = np.where(m, 0.0, v), np.where(m, 0.0, w)
-    closest = a + v[..., None] * ab + w[..., None] * ac
-    bary = np.stack([1.0 - v - w, v, w], axis=-1)
-    return closest, bary

@@ -205,3 +205,49 @@ def test_many_points_per_cell_are_pruned_exactly():
     r = mesh.closest_point(q)
     assert np.mean(mesh._grid.lookup(q) >= 0) > 0.9
     np.testing.assert_allclose(np.linalg.norm(r["position"] - q, axis=-1), brute_distance(mesh, q), atol=1e-12)
+
+
+# ------------------------------------------------------------------ vertex normals
+
+def scatter_add_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """The former formula of MeshData.vertex_normals: face normals (length 2·area) added to
+    their corners one scatter-add per corner (np.add.at), then made unit (zero stays zero)."""
+    a, b, c = (vertices[..., faces[:, k], :] for k in range(3))
+    fn = np.moveaxis(np.cross(b - a, c - a), -2, 0)
+    acc = np.zeros((vertices.shape[-2], *fn.shape[1:]))
+    for k in range(3):
+        np.add.at(acc, faces[:, k], fn)
+    n = np.moveaxis(acc, 0, -2)
+    length = np.linalg.norm(n, axis=-1, keepdims=True)
+    return np.where(length > 1e-300, n / np.maximum(length, 1e-300), 0.0)
+
+
+def awkward_mesh(rng, frames=None):
+    """A sphere plus a degenerate face, a face listing one vertex twice and an unused vertex."""
+    base = sphere(2)
+    v = np.concatenate([base.vertices, [[2.0, 0, 0], [2.0, 0, 0], [3.0, 1, 0], [9.0, 9, 9]]])
+    n = len(base.vertices)
+    faces = np.concatenate([base.faces, [[n, n + 1, n + 2], [n + 2, n + 2, 0]]])
+    if frames is not None:
+        v = v[None] * rng.uniform(0.5, 2.0, (frames, 1, 3)) + rng.normal(scale=0.05, size=(frames, len(v), 3))
+    return MeshData(v, faces)
+
+
+@pytest.mark.parametrize("frames", [None, 1, 17])
+def test_vertex_normals_equal_the_scatter_add_formula(frames):
+    mesh = awkward_mesh(np.random.default_rng(10), frames)
+    got = mesh.vertex_normals
+    expect = scatter_add_normals(mesh.vertices, mesh.faces)
+    assert got.shape == mesh.vertices.shape and got.flags.c_contiguous
+    np.testing.assert_allclose(got, expect, rtol=0, atol=1e-14)
+    assert np.all(got[..., -1, :] == 0.0)                                # the unused vertex: zero, no NaN
+    if frames:
+        # A frame slice (the graph's chunks) shares the incidence and gives the same normals.
+        part = mesh.frame_slice(slice(frames // 2, frames))
+        assert part._vertex_face_sum is mesh._vertex_face_sum
+        np.testing.assert_array_equal(part.vertex_normals, got[frames // 2:])
+        # The normals summed around a few vertices only agree with the whole-mesh ones.
+        fresh = MeshData(mesh.vertices, mesh.faces)
+        ids = np.tile([0, 5, mesh.vertices.shape[1] - 2], (frames, 1))
+        np.testing.assert_allclose(fresh._normals_at(np.arange(frames), ids),
+                                   got[np.arange(frames)[:, None], ids], rtol=0, atol=1e-15)

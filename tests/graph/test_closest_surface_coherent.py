@@ -55,3 +55,29 @@ def test_coherent_rider_equals_the_global_search_with_partials():
     np.testing.assert_allclose(s_u, d[1, 0], atol=1e-8)
     np.testing.assert_allclose(s_v, d[0, 1], atol=1e-8)
     np.testing.assert_allclose(pos, nb.surface_point(surf.cvs, surf.knots_u, surf.knots_v, 1, 3, u, v), atol=1e-12)
+
+
+def test_incoherent_queries_equal_the_global_search_frame_by_frame():
+    """Queries jumping about (no smooth motion: the strided frames' parameters jump) get the global
+    search for every frame, the strided frames keeping their first solve: the same answer as the
+    global search over all frames, and no farther than dense brute force; for a constant surface
+    with animated queries and for an animated surface with a constant query."""
+    surf, _ = _moving_ribbon(96)
+    rng = np.random.default_rng(5)
+    q = np.stack([rng.uniform(-1, 7, 96), rng.uniform(-1.5, 1.5, 96), rng.uniform(-1.5, 1.5, 96)], -1)
+    still = NurbsSurfaceData.uniform(surf.cvs[0], 1, 3)
+    for data, points in ((still, q), (surf, q[0])):
+        u, v, pos, dist, s_u, s_v = data.closest_point_coherent(points, stride=8, partials=True)
+        gu, gv, gpos, gdist, gs_u, gs_v = data.closest_point(points, partials=True)
+        assert dist.shape == (96,) and s_u.shape == (96, 3)
+        np.testing.assert_allclose(dist, gdist, atol=1e-12)
+        np.testing.assert_allclose(pos, gpos, atol=1e-9)
+        np.testing.assert_allclose(s_v, gs_v, atol=1e-7)
+        d = data.derivatives(u, v, 1)
+        np.testing.assert_allclose(s_u, d[1, 0], atol=1e-8)
+        cvs = np.broadcast_to(data.cvs, (96, 2, 7, 3))
+        gu_, gv_ = np.meshgrid(np.linspace(0, 1, 41), np.linspace(0, 4, 401), indexing="ij")
+        for f in range(0, 96, 7):
+            pts = nb.surface_point(cvs[f], data.knots_u, data.knots_v, 1, 3, gu_.ravel(), gv_.ravel())
+            brute = np.sqrt(np.min(np.sum((pts - np.broadcast_to(points, (96, 3))[f]) ** 2, -1)))
+            assert dist[f] <= brute + 1e-9

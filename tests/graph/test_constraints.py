@@ -564,3 +564,56 @@ def test_point_on_poly_pins_to_uv_and_follows_the_mesh():
     g.set_attr("pp.target[0].targetV", 0.5)
     g.set_attr("pp.target[0].targetMesh", MeshData(v, f, uv))
     np.testing.assert_allclose(np.asarray(g.get_attr("c.worldMatrix"))[:3, 3], [2.0, 1.0, 1.0], atol=1e-12)
+
+
+def _uv_distance(p, a, b, c):
+    """Distance (n, T) from UVs p (n, 2) to UV triangles (T, 2) each: 0 inside (the signs of
+    the three sub-triangle areas agree), else the nearest edge segment (clamped projection)."""
+    def seg(x, y):
+        d = y - x
+        t = np.einsum("ntd,td->nt", p[:, None] - x, d)
+        length2 = np.einsum("td,td->t", d, d)
+        t = np.clip(np.divide(t, length2, out=np.zeros_like(t), where=length2 > 0), 0.0, 1.0)
+        return np.linalg.norm(x + t[..., None] * d - p[:, None], axis=-1)
+
+    def area(x, y, z):
+        return (y[..., 0] - x[..., 0]) * (z[..., 1] - x[..., 1]) - (y[..., 1] - x[..., 1]) * (z[..., 0] - x[..., 0])
+
+    q = p[:, None]
+    s = [area(q, b, c), area(a, q, c), area(a, b, q)]
+    full = area(a, b, c)
+    inside = (full != 0) & np.all([x * full >= 0 for x in s], axis=0)
+    edges = np.minimum(np.minimum(seg(a, b), seg(b, c)), seg(c, a))
+    return np.where(inside, 0.0, edges)
+
+
+def test_point_on_poly_finds_the_nearest_uv_triangle_also_among_degenerate_ones():
+    """UV triangles with coincident or collinear corners (zero UV area) measure as their
+    edges: a UV next to one of them pins to it, at the nearest point of that edge."""
+    from autorig.graph.data import MeshData
+    from autorig.graph.nodes.constraints import uv_pin_frames
+
+    rng = np.random.default_rng(21)
+    n_tri = 40
+    uv = rng.uniform(0, 4, (n_tri, 3, 2))
+    uv[:10, 1] = uv[:10, 0]                                              # a == b
+    uv[10:15, 2] = uv[10:15, 0] + 1.5 * (uv[10:15, 1] - uv[10:15, 0])    # collinear
+    uv[15:18, 1:] = uv[15:18, :1]                                        # a point
+    # Each face's corners sit at their UVs, lifted to z = 10·face: the pinned position tells
+    # which face was chosen (z) and where on it (x, y = the pinned UV).
+    verts = np.concatenate([uv, np.broadcast_to(10.0 * np.arange(n_tri)[:, None, None], (n_tri, 3, 1))], -1)
+    mesh = MeshData(verts.reshape(-1, 3), np.arange(n_tri * 3).reshape(-1, 3), uv.reshape(-1, 2))
+    q = rng.uniform(-0.5, 4.5, (300, 2))
+    q[:20] = uv[:20, 0] + 0.01 * (uv[:20, 2] - uv[:20, 0]) + [0.0, 0.005]   # next to degenerate ones
+    pos, frame = uv_pin_frames(mesh, q[:, 0], q[:, 1])
+    dist = _uv_distance(q, uv[:, 0], uv[:, 1], uv[:, 2])                 # (300, T)
+    best = dist.min(axis=1)
+    face = np.rint(pos[:, 2] / 10.0).astype(int)
+    np.testing.assert_allclose(pos[:, 2], 10.0 * face, atol=1e-12)
+    np.testing.assert_allclose(dist[np.arange(len(q)), face], best, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(np.linalg.norm(pos[:, :2] - q, axis=-1), best, rtol=0, atol=1e-12)
+    assert np.all(np.isfinite(frame))
+    # Where UV triangles overlap (these random ones do, a lot), the lowest index holds the UV.
+    inside = best == 0.0
+    assert inside.sum() > 100 and np.any((dist[inside] == 0.0).sum(axis=1) > 1)
+    np.testing.assert_array_equal(face[inside], np.argmax(dist[inside] == 0.0, axis=1))

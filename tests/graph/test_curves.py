@@ -8,6 +8,7 @@ from autorig.errors import GraphError
 from autorig.graph import Graph
 from autorig.graph.data import MeshData, NurbsCurveData, NurbsSurfaceData
 from autorig.math import nurbs as nb
+from autorig.math.triangles import closest_point_on_triangles
 
 
 def make_curve(g, name, cvs, **attrs):
@@ -338,7 +339,7 @@ def test_closest_point_on_mesh_matches_brute_force_on_a_sphere():
     q = rng.normal(size=(300, 3)) * rng.uniform(0.1, 4, (300, 1))
     r = mesh.closest_point(q)
     tri = mesh.vertices[mesh.faces]
-    p, _ = nb.closest_point_on_triangles(q[:, None], tri[None, :, 0], tri[None, :, 1], tri[None, :, 2])
+    p, _ = closest_point_on_triangles(q[:, None], tri[None, :, 0], tri[None, :, 1], tri[None, :, 2])
     brute = np.linalg.norm(p - q[:, None], axis=-1).min(1)
     np.testing.assert_allclose(np.linalg.norm(r["position"] - q, axis=-1), brute, atol=1e-12)
     # Interpolated normals of a sphere point roughly outward.
@@ -363,7 +364,7 @@ def test_closest_point_on_mesh_input_matrix_rigid_and_nonuniform():
         out = g.evaluate(["cpm.position", "cpm.normal"], inputs={"cpm.inPosition": q})
         world = MeshData(mesh.vertices @ m[:3, :3].T + m[:3, 3], mesh.faces)
         tri = world.vertices[world.faces]
-        p, _ = nb.closest_point_on_triangles(q[:, None], tri[None, :, 0], tri[None, :, 1], tri[None, :, 2])
+        p, _ = closest_point_on_triangles(q[:, None], tri[None, :, 0], tri[None, :, 1], tri[None, :, 2])
         brute = np.linalg.norm(p - q[:, None], axis=-1).min(1)
         np.testing.assert_allclose(np.linalg.norm(out["cpm.position"] - q, axis=-1), brute, atol=1e-9)
         np.testing.assert_allclose(np.linalg.norm(out["cpm.normal"], axis=-1), 1.0)

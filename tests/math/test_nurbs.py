@@ -405,30 +405,6 @@ def test_closest_point_on_surface_vs_brute_force():
     np.testing.assert_allclose(np.sum(r * d[0, 1], -1)[inside], 0, atol=1e-8)
 
 
-# ---------------------------------------------------------------- triangles
-
-def test_closest_point_on_triangles_vs_dense_barycentric_sampling():
-    rng = np.random.default_rng(4)
-    a, b, c = rng.normal(size=(3, 50, 3))
-    q = rng.normal(scale=2, size=(50, 3))
-    pos, bary = nb.closest_point_on_triangles(q, a, b, c)
-    np.testing.assert_allclose(bary.sum(-1), 1.0, atol=1e-12)
-    assert (bary >= -1e-12).all()
-    np.testing.assert_allclose(pos, bary[:, :1] * a + bary[:, 1:2] * b + bary[:, 2:] * c, atol=1e-12)
-    s, t = np.meshgrid(np.linspace(0, 1, 301), np.linspace(0, 1, 301))
-    keep = s + t <= 1
-    s, t = s[keep], t[keep]
-    samples = a[:, None] + s[None, :, None] * (b - a)[:, None] + t[None, :, None] * (c - a)[:, None]
-    brute = np.linalg.norm(samples - q[:, None], axis=-1).min(1)
-    got = np.linalg.norm(pos - q, axis=-1)
-    assert (got <= brute + 1e-12).all()
-    np.testing.assert_allclose(got, brute, atol=2e-2)
-    # Degenerate (zero-area) triangle: finite.
-    p2, b2 = nb.closest_point_on_triangles(np.array([0.5, 1, 0]), np.zeros(3), np.array([1.0, 0, 0]),
-                                           np.array([2.0, 0, 0]))
-    assert np.isfinite(p2).all() and np.isfinite(b2).all()
-
-
 def test_closest_point_on_animated_surface_equals_per_frame_solves():
     cvs, ku, kv = ribbon()
     rng = np.random.default_rng(12)
@@ -649,6 +625,35 @@ def test_batched_arc_length_table_matches_frame_by_frame(degree, knots):
     np.testing.assert_allclose(table.speed[3, 1:-1], fd, rtol=0, atol=1e-5)
 
 
+@pytest.mark.parametrize("degree, knots, still", [(3, None, [0, 1, 2, 3, 4]), (3, None, [2, 3]),
+                                                  (1, None, [0, 1, 2]), (2, None, [4, 5, 6]),
+                                                  (3, [0, 0, 0, 1, 1, 1, 2, 3, 3, 3], [0, 1, 2, 3])])
+def test_batched_arc_length_with_still_control_points_matches_frame_by_frame(degree, knots, still):
+    """Spans whose control points stay put in every frame get their pieces and slopes once:
+    the table and the total length equal those of each frame built alone (and the moving
+    spans' cusp fallback still applies)."""
+    rng = np.random.default_rng(8)
+    n = len(knots) - degree + 1 if knots is not None else 7
+    cvs, kn = _animated_curves(rng, 90, n, degree, knots)
+    cvs[:, still] = cvs[0, still]
+    moving = [i for i in range(n) if i not in still]
+    cvs[5, moving] = cvs[5, moving[0]]                         # C' vanishes on the moving spans
+    sp = nb._span_polys(nb._prepare(kn, degree))
+    parked = [f for f in sp.first if all(f + j in still for j in range(degree + 1))]
+    assert parked == [] or nb._moving_spans(cvs, nb._prepare(kn, degree)) is not None
+    table = nb.arc_length_table(cvs, kn, degree, 4)
+    length = nb.arc_length(cvs, kn, degree)
+    for f in (0, 5, 44, 89):
+        one = nb.arc_length_table(cvs[f], kn, degree, 4)
+        np.testing.assert_allclose(table.s[f], one.s, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(table.speed[f], one.speed, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(length[f], nb.arc_length(cvs[f], kn, degree), rtol=1e-13)
+        if f != 5:   # (a cusp: 16 Gauss–Legendre nodes per span are good to ~1e-5 only)
+            uu = np.unique(np.r_[np.linspace(*nb.knot_domain(kn, degree), 200001), nb.span_breaks(kn, degree)])
+            dense = nb.curve_point(cvs[f], kn, degree, uu)
+            np.testing.assert_allclose(length[f], dense_polyline_length(dense), rtol=1e-8)
+
+
 @pytest.mark.parametrize("degree", [1, 2, 3, 5])
 def test_batched_fraction_inversion_matches_frame_by_frame(degree):
     """u_at_fraction with exact Newton steps on an animated table (per-frame span
@@ -670,6 +675,25 @@ def test_batched_fraction_inversion_matches_frame_by_frame(degree):
         uu = np.unique(np.r_[np.linspace(lo, u[f], 40001), breaks[breaks < u[f]]])
         part = dense_polyline_length(nb.curve_point(cvs[f], kn, degree, uu))
         assert abs(part - fraction[f] * table.length[f]) < 1e-6 * table.length[f]
+
+
+@pytest.mark.parametrize("degree", [1, 2, 3])
+def test_batched_fraction_inversion_near_a_cusp_matches_frame_by_frame(degree):
+    """Frames whose |C'| vanishes inside the curve (coincident control points: the |C'|²
+    span polynomials cancel there and the exact steps fall back to C' itself) and frames
+    whose last control points stay put invert as each frame alone does."""
+    rng = np.random.default_rng(12)
+    cvs, kn = _animated_curves(rng, 80, 7, degree)
+    cvs[:, :2] = cvs[0, :2]
+    cvs[::3, 2:5] = cvs[::3, 3:4]                                # a cusp in every third frame
+    table = nb.arc_length_table(cvs, kn, degree, 4)
+    fraction = rng.uniform(0, 1, 80)
+    at_cusp = nb.arc_length_at_u(table, np.full(80, 3.0 - degree / 2)) / table.length   # (the cusp for p = 2, 3)
+    fraction[::3] = (at_cusp + rng.uniform(-2e-3, 2e-3, 80))[::3]
+    u = nb.u_at_fraction(table, fraction, 1)
+    for f in range(0, 80, 2):
+        one = nb.u_at_fraction(nb.arc_length_table(cvs[f], kn, degree, 4), fraction[f], 1)
+        np.testing.assert_allclose(u[f], one, rtol=0, atol=1e-12)
 
 
 def test_batched_inversion_reads_the_next_span_at_a_break():

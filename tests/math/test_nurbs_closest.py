@@ -150,3 +150,39 @@ def test_periodic_surface_vs_brute_force():
     assert np.all(dist <= brute + 1e-9)
     np.testing.assert_allclose(dist, brute, atol=5e-3)
     _check_result(cvs, ku, kv, 3, p, q, u, v, pos, dist, (False, True))
+
+
+def _kkt_violation(cvs, ku, kv, du, dv, q, u, v):
+    """(n,) how far (u, v) is from a stationary point of ½|S − q|² over the domain: the gradient
+    components (S_u·r, S_v·r), r = S − q, that do not vanish, except where a domain edge holds
+    the parameter and the descent points out of it."""
+    (ulo, uhi), (vlo, vhi) = nb.knot_domain(ku, du), nb.knot_domain(kv, dv)
+    d = nb.surface_derivatives(cvs, ku, kv, du, dv, u, v, 1)
+    r = d[0, 0] - q
+    g_u, g_v = np.sum(d[1, 0] * r, -1), np.sum(d[0, 1] * r, -1)
+    g_u = np.where(u <= ulo, np.minimum(g_u, 0.0), np.where(u >= uhi, np.maximum(g_u, 0.0), g_u))
+    g_v = np.where(v <= vlo, np.minimum(g_v, 0.0), np.where(v >= vhi, np.maximum(g_v, 0.0), g_v))
+    return np.maximum(np.abs(g_u), np.abs(g_v))
+
+
+def test_newton_from_far_starts_reaches_stationary_points():
+    """Newton's line search (batched backtracking, descent steps, and the longer tries for a row
+    whose steps shrink slowly, as along a flat valley or an edge of the ribbon): from starts at
+    the far end of the ribbon, every query in a box around it converges to a stationary point
+    (gradient ⟂, or held by an edge) no farther than its start, and the global search stays
+    no farther than dense brute force."""
+    cvs, ku, kv, du, dv = _ribbon()
+    rng = np.random.default_rng(11)
+    n = 400
+    q = np.stack([rng.uniform(-1, 7, n), rng.uniform(-1.5, 1.5, n), rng.uniform(-1.5, 1.5, n)], -1)
+    search = nb._SurfaceQueries(cvs, None, q, ku, kv, du, dv, False, False, 4, 40)
+    idx = np.arange(n)
+    u0, v0 = rng.uniform(0, 1, n), np.where(q[:, 0] > 3, 0.0, 4.0)               # the far end
+    start = np.linalg.norm(nb.surface_point(cvs, ku, kv, du, dv, u0, v0) - q, axis=-1)
+    u, v, pos, dist2, converged, _ = search.newton(idx, u0, v0)
+    assert converged.all()
+    assert np.all(np.sqrt(dist2) <= start + 1e-12)
+    _check_result(cvs, ku, kv, du, dv, q, u, v, pos, np.sqrt(dist2))
+    assert np.all(_kkt_violation(cvs, ku, kv, du, dv, q, u, v) < 1e-7)
+    _, _, _, dist = nb.closest_point_on_surface(cvs, ku, kv, du, dv, q)
+    assert np.all(dist <= _dense(cvs, ku, kv, du, dv, q, 401) + 1e-9)

@@ -1297,6 +1297,7 @@ def uv_pin_frames(mesh, u, v):
     its first edge as the tangent; a tangent parallel to the normal, any perpendicular.
     """
     from autorig.errors import GraphError
+    from autorig.math.triangles import nearest_triangle, triangle_barycentric, triangle_table
 
     if mesh.uvs is None:
         raise GraphError("pointOnPolyConstraint needs a mesh with uvs")
@@ -1306,23 +1307,12 @@ def uv_pin_frames(mesh, u, v):
     uv = np.stack(np.broadcast_arrays(u, v), axis=-1).reshape(-1, 2)
     # locate each distinct UV once (usually a single constant pin)
     uniq, inverse = np.unique(uv, axis=0, return_inverse=True)
-    tri_uv = mesh.uvs[mesh.faces]                                            # (T, 3, 2)
-    pad = lambda a: np.concatenate([a, np.zeros(a.shape[:-1] + (1,))], -1)  # noqa: E731
-    from autorig.math import nurbs
-
-    faces = np.empty(len(uniq), dtype=np.int64)
-    bary = np.empty((len(uniq), 3))
-    block = max(1, 2_000_000 // max(1, len(mesh.faces)))
-    for start in range(0, len(uniq), block):                                 # blocks of queries, not one each
-        q = pad(uniq[start:start + block])[:, None, :]
-        _, b = nurbs.closest_point_on_triangles(q, pad(tri_uv[:, 0]), pad(tri_uv[:, 1]), pad(tri_uv[:, 2]))
-        cp = np.einsum("qtk,tkd->qtd", b, pad(tri_uv))
-        d2 = np.sum((cp - q) ** 2, axis=-1)
-        best = np.argmin(d2, axis=-1)
-        faces[start:start + block] = best
-        bary[start:start + block] = b[np.arange(len(best)), best]
+    # The UV triangles are 2D triangles of the plane (autorig.math.triangles measures them there).
+    table = triangle_table(*(mesh.uvs[mesh.faces[:, k]] for k in range(3)))   # (19, T)
+    faces, _ = nearest_triangle(table, uniq)                                 # lowest index among equals
+    bary = triangle_barycentric(table, faces, np.ascontiguousarray(uniq.T))  # (3, n)
     face = faces[inverse].reshape(lead_uv)
-    lam = bary[inverse].reshape(lead_uv + (3,))
+    lam = bary.T[inverse].reshape(lead_uv + (3,))
     corners = mesh.faces[face]                                               # (..., 3)
     # only the pinned triangles' corners need vertex normals (not the whole mesh over all frames)
     verts = mesh.vertices
