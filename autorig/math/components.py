@@ -26,6 +26,8 @@ from .vectors import _cos_sin
 __all__ = [
     "matrix_components",
     "vector_components",
+    "components_dot",
+    "components_cross",
     "linear_combination",
     "components_matmul",
     "components_orthonormal_product",
@@ -76,6 +78,16 @@ def vector_components(v):
     if v.ndim == 1:
         return tuple(float(x) for x in v)
     return v[..., 0], v[..., 1], v[..., 2]
+
+
+def components_dot(a, b):
+    """``a · b`` for vectors given as components ``(x, y, z)`` (arrays or floats)."""
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+def components_cross(a, b):
+    """``a × b`` for vectors given as components ``(x, y, z)``; returns components."""
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
 
 
 def linear_combination(coeffs, terms):

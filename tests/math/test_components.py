@@ -171,3 +171,11 @@ def test_orthonormal_apply_equals_orthonormalize_times_vector():
     got = np.stack(MC.orthonormal_apply(m, (0.3, 1.0, -1.0)), -1)
     np.testing.assert_allclose(got, want, atol=1e-14)
     assert np.all(np.isfinite(got))
+
+
+def test_component_dot_and_cross_equal_numpy():
+    rng = np.random.default_rng(7)
+    a, b = rng.normal(size=(50, 3)), rng.normal(size=(50, 3))
+    np.testing.assert_allclose(MC.components_dot(a.T, b.T), np.einsum("ij,ij->i", a, b), rtol=0, atol=1e-14)
+    np.testing.assert_allclose(np.stack(MC.components_cross(a.T, b.T), axis=-1), np.cross(a, b), rtol=0, atol=1e-14)
+    assert MC.components_cross((1.0, 0.0, 0.0), (0.0, 1.0, 0.0)) == (0.0, 0.0, 1.0)   # floats stay floats

@@ -74,8 +74,8 @@ from autorig.graph.node import Attr, NodeType, register_node
 from autorig.graph.nodes.constraints import _scalar_enum, hold_last_good
 from autorig.math import (affine_inverse, cross, dot, euler_to_matrix, frame_from_axes, least_parallel_axis,
                           matrix_to_euler, norm, normalize, orthonormalize, transform_points, transform_vectors)
-from autorig.math.components import (contiguous_components, euler_from_entries, orthonormal_apply,
-                                     vector_components, vector_from_components)
+from autorig.math.components import (components_cross, components_dot, contiguous_components, euler_from_entries,
+                                     orthonormal_apply, vector_components, vector_from_components)
 
 __all__ = [
     "SOLVERS",
@@ -353,14 +353,6 @@ def rotates_from_quats(chain: Chain, quats) -> np.ndarray:
     return np.stack([matrix_to_euler(m[..., k, :, :], chain.rotate_order[k]) for k in range(K)], axis=-2)
 
 
-def _cross_c(a, b):
-    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
-
-
-def _dot_c(a, b):
-    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-
-
 def _rows(m, v):
     """``m (..., 3, 3) @ v`` for ``v`` given as components ``(x, y, z)``; returns components."""
     return tuple(m[..., r, 0] * v[0] + m[..., r, 1] * v[1] + m[..., r, 2] * v[2] for r in range(3))
@@ -581,10 +573,10 @@ def _bend_direction(n, pole, twist, fallback, carry):
     """:func:`plane_direction` on components ``n`` and ``pole``; ``fallback()`` is called only if needed."""
     if pole is not None:
         p = pole
-        pn = _dot_c(p, n)
+        pn = components_dot(p, n)
         perp = tuple(p[i] - pn * n[i] for i in range(3))
-        lp2 = _dot_c(perp, perp)
-        pp2 = _dot_c(p, p)
+        lp2 = components_dot(perp, perp)
+        pp2 = components_dot(p, p)
         good = (lp2 > 1e-18 * pp2) & (pp2 > _EPS * _EPS)      # |p⊥| > 1e-9·|p| and |p| > 1e-12
         if np.all(good):                                       # the usual case: no masking
             inv = 1.0 / np.sqrt(lp2)
@@ -594,7 +586,7 @@ def _bend_direction(n, pole, twist, fallback, carry):
             if twist is not None and np.any(_f(twist) != 0.0):
                 tw = _f(twist)
                 cs, sn = np.cos(tw), np.sin(tw)
-                nu = _cross_c(n, u)
+                nu = components_cross(n, u)
                 u = tuple(cs * u[i] + sn * nu[i] for i in range(3))
             return u
     pole = None if pole is None else vector_from_components(pole)
@@ -644,7 +636,7 @@ def _solve_planar(chain: Chain, goal, *, pole=None, twist=None, plane_normal=Non
         return cross(vector_from_components(n), ref.N)
 
     if plane_normal is not None:
-        pole = _cross_c(n, plane_normal)
+        pole = components_cross(n, plane_normal)
         twist = None
     u = _bend_direction(n, pole, twist, pref_u, carry)
     scale = np.ones(())
@@ -673,7 +665,7 @@ def _solve_planar(chain: Chain, goal, *, pole=None, twist=None, plane_normal=Non
     #                    + N ⊗ C₀[2]
     if ref.G is not None:
         n, u = _rows(ref.G, n), _rows(ref.G, u)
-    N = _cross_c(u, n)
+    N = components_cross(u, n)
     lead = np.broadcast_shapes(*(np.shape(x) for x in n + u), np.shape(cos_a), ref.C0.shape[:-2])
     C0 = ref.C0
     xs = [_sum_of(((C0[..., 0, c], cos_a), (C0[..., 1, c], sin_a))) for c in range(3)]
