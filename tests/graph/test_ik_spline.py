@@ -376,3 +376,51 @@ def test_advanced_twist_end_up_along_the_bones_keeps_the_start_up():
     W = world(g, joints)
     assert np.all(np.isfinite(W))
     np.testing.assert_allclose(W[:, :-1, :3, 1], np.broadcast_to([0.0, 1.0, 0.0], (F, n - 1, 3)), atol=1e-9)
+
+
+@pytest.mark.parametrize("advanced", [False, True])
+def test_constant_inputs_changed_between_evaluations_are_not_served_stale(advanced):
+    # the framed solve keeps products of rest data and constant roll / twist / up axis per
+    # chain: changing those inputs on one graph must give what the general path (animated
+    # rest data with the same values: nothing kept) gives for the new values
+    rng = np.random.default_rng(5)
+    F, n = 30, 6
+    cvs = np.stack([np.linspace(0, 8, 6), np.zeros(6), np.zeros(6)], -1) + rng.normal(size=(F, 6, 3)) * 0.6
+    cvs[:, 0] = 0.0
+    up = np.tile(np.eye(4), (F, 1, 1))
+    up[:, :3, :3] = np.linalg.qr(rng.normal(size=(F, 3, 3)))[0]
+
+    def build(animated_rest):
+        g = Graph()
+        g.create_node("ikHandle", "k")
+        g.set_attr("k.solver", "ikSplineSolver")
+        for i in range(n):
+            t = (0.0, 0.0, 0.0) if i == 0 else (1.1, 0.05 * i, 0.0)
+            g.set_attr(f"k.joint[{i}].jointTranslate", np.tile(t, (F, 1)) if animated_rest else t)
+            g.set_attr(f"k.joint[{i}].jointOrient", (4.0 * i, -7.0, 3.0))
+            g.set_attr(f"k.joint[{i}].jointRotateAxis", (0.0, 6.0 * (i % 2), 0.0))
+        g.set_attr("k.inCurve", NurbsCurveData.uniform(cvs, 3))
+        if advanced:
+            g.set_attr("k.dTwistControlEnable", True)
+            g.set_attr("k.dWorldUpType", "objectRotationUpStartEnd")
+            g.set_attr("k.dWorldUpMatrix", up)
+            g.set_attr("k.dWorldUpMatrixEnd", up[::-1].copy())
+        return g
+
+    def solve(g, roll, twist, axis):
+        g.set_attr("k.roll", roll)
+        g.set_attr("k.twist", twist)
+        g.set_attr("k.dWorldUpAxis", axis)
+        plugs = [f"k.outRotate[{i}]" for i in range(n - 1)]
+        out = g.evaluate(plugs)
+        return np.stack([np.asarray(out[p]) for p in plugs], 1)
+
+    kept = build(False)
+    results = []
+    for roll, twist, axis in [(10.0, 30.0, 0), (10.0, 75.0, 0), (-20.0, 75.0, 3), (0.0, 0.0, 2), (10.0, 30.0, 0)]:
+        fast = solve(kept, roll, twist, axis)
+        np.testing.assert_allclose(fast, solve(build(True), roll, twist, axis), atol=1e-7)   # degrees
+        results.append(fast)
+    assert not np.allclose(results[0], results[1], atol=1e-3)      # each change shows
+    assert not np.allclose(results[1], results[2], atol=1e-3)
+    np.testing.assert_array_equal(results[0], results[-1])         # back to the first inputs

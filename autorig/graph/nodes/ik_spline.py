@@ -52,7 +52,8 @@ from autorig.graph.nodes.constraints import _scalar_enum
 from autorig.math import (cross, dot, euler_to_quat, frame_from_axes, norm, normalize, nurbs, orthonormalize,
                           quat_between, quat_conjugate, quat_from_matrix, quat_multiply, quat_rotate, quat_to_matrix,
                           transform_points, transform_vectors)
-from autorig.math.components import euler_from_entries, orthonormal_apply
+from autorig.math.components import (components_cross, components_dot, euler_from_entries, orthonormal_apply,
+                                     vector_components)
 
 __all__ = ["PowerBasisCurve", "component_grid", "chord_parameters", "spline_joint_positions", "solve_spline_ik",
            "interpolate_up_by_angle"]
@@ -589,6 +590,10 @@ class _SpanWalk:
         """Power coefficients ``[c_0 … c_p]``, ``(3, n)`` each, of spans ``spans (n,)`` on
         frames ``frames (n,)``."""
         c = self.curve
+        if len(spans) and (spans >= self.S).all():   # all past the end (a chain running straight on): one line
+            d = c.end_deriv[frames].T * c.h[-1]
+            return [np.ascontiguousarray(c.end_point[frames].T), np.ascontiguousarray(d)] + \
+                [np.zeros(d.shape) for _ in c.cplanes[2:]]
         rows = np.clip(spans, 0, self.S - 1)
         rows *= c.frames
         rows += frames
@@ -807,7 +812,10 @@ def _cross_spans(walk: _SpanWalk, P, idx, L, over, tol, iterations):
         over = over * (walk.width[s + 1] / walk.width[s + 2])
         s = s + 1
         coef = walk.coefficients(s, idx)
-        E = _square_coefficients([coef[0] - P] + coef[1:])
+        w = [coef[0] - P] + coef[1:]
+        if (s >= S).all():                          # the straight extension: a line (chord² a quadratic)
+            w[2:] = [None] * (len(w) - 2)
+        E = _square_coefficients(w)
         tol_f = 1e4 * tol * np.maximum(L, 1.0)
         x, done = _newton_chord(E, L, tol_f, np.clip(over, 0.0, 1.0), iterations)
         past = (x > 1.0) & (s < S)
@@ -996,16 +1004,8 @@ def _unit_c(v):
 
 def _perp_c(v, axis):
     """``v`` without its part along unit ``axis`` (components)."""
-    a = _dot_c(v, axis)
+    a = components_dot(v, axis)
     return (v[0] - a * axis[0], v[1] - a * axis[1], v[2] - a * axis[2])
-
-
-def _dot_c(a, b):
-    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-
-
-def _cross_c(a, b):
-    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
 
 
 def _matrix_c(q):
@@ -1017,9 +1017,9 @@ def _matrix_c(q):
 def _advanced_frames(inp, quats, dirs, pts, fraction, pim, ref, right=None):
     """:func:`_advanced_twist` on components: each joint's orientation ``m[r][c]`` (rows of
     ``(F,)`` components) re-aimed so its ``dWorldUpAxis`` turns toward the world up; ``None``
-    for the relative type (the transported frames stay). ``right[k]``: a constant rotation
-    (3, 3) applied on the right of joint k's result (its roll/twist), folded into the
-    constant local frame."""
+    for the relative type (the transported frames stay). ``right[k]``: a constant quaternion
+    (tuple of floats) applied on the right of joint k's result (its roll/twist), folded into
+    the constant local frame (the product cached by ``ref``)."""
     wut = int(_scalar_enum(inp["dWorldUpType"]))
     if wut == 7:
         return None
@@ -1039,10 +1039,7 @@ def _advanced_frames(inp, quats, dirs, pts, fraction, pim, ref, right=None):
         return orthonormal_apply(m, v)
 
     m0, m1 = _f(inp["dWorldUpMatrix"]), _f(inp["dWorldUpMatrixEnd"])
-    v0 = tuple(float(x) for x in _f(inp["dWorldUpVector"])) if np.ndim(inp["dWorldUpVector"]) == 1 \
-        else _split3(_f(inp["dWorldUpVector"]))
-    v1 = tuple(float(x) for x in _f(inp["dWorldUpVectorEnd"])) if np.ndim(inp["dWorldUpVectorEnd"]) == 1 \
-        else _split3(_f(inp["dWorldUpVectorEnd"]))
+    v0, v1 = vector_components(inp["dWorldUpVector"]), vector_components(inp["dWorldUpVectorEnd"])
     start_const = end_const = None
     start_pt = end_pt = None
     if wut == 0:
@@ -1072,10 +1069,10 @@ def _advanced_frames(inp, quats, dirs, pts, fraction, pim, ref, right=None):
             if not np.all(s_ok):                     # no start up ⟂ the bone: the end's (then no turn)
                 eu, _ = _unit_c(_perp_c(e, d))
                 su = tuple(np.where(s_ok, su[i], eu[i]) for i in range(3))
-            ds = _cross_c(d, su)
+            ds = components_cross(d, su)
             # the turn from su to the end up's part ⟂ the bone, from the end up's coordinates
             # in (su, d × su): neither projecting nor normalizing it (atan2 ignores the factor)
-            ec, es = _dot_c(su, e), _dot_c(ds, e)
+            ec, es = components_dot(su, e), components_dot(ds, e)
             phi = np.arctan2(es, ec)
             e_ok = ec * ec + es * es > 1e-24         # |end up ⟂ bone| > 1e-12, else no turn
             if not np.all(e_ok):
@@ -1090,29 +1087,38 @@ def _advanced_frames(inp, quats, dirs, pts, fraction, pim, ref, right=None):
             up_ok = (up[0] != 0.0) | (up[1] != 0.0) | (up[2] != 0.0)
         cur = _qentry(o)                              # the transported frame's entries, on demand
         if sign == 0.0:                              # closest: the sign that turns least from the transported frame
-            sgn = np.where(_dot_c((cur(0, axis_index), cur(1, axis_index), cur(2, axis_index)), up) < 0.0, -1.0, 1.0)
+            sgn = np.where(components_dot((cur(0, axis_index), cur(1, axis_index), cur(2, axis_index)), up) < 0.0, -1.0, 1.0)
         else:
             sgn = sign
-        local = ref.local_up_frame(k, axis_index, sign)   # [lb, ax⟂, lb × ax⟂]; "closest" flips columns 1, 2
         # world frame [d, up, d × up]: up already is a unit vector ⟂ d where up_ok (both
         # branches above build it so); elsewhere the transported frame is kept below
-        w1 = up
-        w2 = _cross_c(d, w1)
-        cols = (d, tuple(sgn * c for c in w1), tuple(sgn * c for c in w2)) if sign == 0.0 else (d, w1, w2)
-        # O = W @ localᵀ (@ right), K constant; W's columns are d, up, d × up
-        K = local.T if right is None or right[k] is None else local.T @ right[k]
-        new = _times_const([[cols[j][r] for j in range(3)] for r in range(3)], K)
+        # O = W @ localᵀ (@ right), K constant; W's columns are d, ±up, ±d × up
+        K = ref.up_frame_times(k, axis_index, sign, None if right is None else right[k])
+        new = _times_const(_world_frame(d, up, sgn if sign == 0.0 else None), K)
         if not np.all(up_ok):
             keep = [[cur(r, c) for c in range(3)] for r in range(3)]
             if right is not None and right[k] is not None:
-                keep = _mm(keep, _const_rows(right[k]))
+                keep = _mm(keep, _const_rows(ref.twist_matrix(right[k])))
             new = [[np.where(up_ok, new[r][c], keep[r][c]) for c in range(3)] for r in range(3)]
         out.append(new)
     return out
 
 
-def _split3(v):
-    return v[..., 0], v[..., 1], v[..., 2]
+def _world_frame(d, up, sgn=None) -> np.ndarray:
+    """The frame ``[d, up, d × up]`` ``(3, 3, F)`` (``m[r, c]``) from component vectors ``d``, ``up``
+    (``(F,)`` each), written in place; ``sgn (F,)``: flips columns 1 and 2 where −1."""
+    W = np.empty((3, 3) + np.broadcast_shapes(*(np.shape(c) for c in d + up)))
+    for r in range(3):
+        W[r, 0] = d[r]
+        if sgn is None:
+            W[r, 1] = up[r]
+        else:
+            np.multiply(up[r], sgn, out=W[r, 1])
+    for r, (a, b) in enumerate(((1, 2), (2, 0), (0, 1))):     # (d × up)_r = d_a·up_b − d_b·up_a
+        col = W[r, 2]
+        np.multiply(d[a], W[b, 1], out=col)
+        col -= d[b] * W[a, 1]
+    return W
 
 
 def _mm(a, b):
@@ -1131,6 +1137,20 @@ def _times_const(m, K) -> np.ndarray:
             for c in range(3):
                 m[r, c] = rows[r][c]
     return np.matmul(np.asarray(K).T, m)          # row r: Kᵀ @ M[r]
+
+
+def _transpose_product_entries(B, C):
+    """``entry(r, c)`` of ``Bᵀ C`` for 3×3 matrices of components ``m[r][c]`` (``(3, 3, F)``
+    arrays or nested lists, constant entries allowed). Two arrays: each entry is one einsum
+    over the 3 rows (one pass instead of three products and two sums); a constant ``B``
+    (nested floats) times an array ``C``: one tensordot for all entries."""
+    if isinstance(C, np.ndarray):
+        if isinstance(B, np.ndarray):
+            return lambda r, c: np.einsum("if,if->f", B[:, r], C[:, c])
+        if all(isinstance(x, float) for row in B for x in row):
+            D = np.tensordot(np.array(B), C, axes=(0, 0))                  # (3, 3, F): row r = Σ_i B[i][r]·C[i]
+            return lambda r, c: D[r, c]
+    return lambda r, c: _ps(((B[0][r], C[0][c]), (B[1][r], C[1][c]), (B[2][r], C[2][c])))
 
 
 def _const_rows(m):
@@ -1166,6 +1186,47 @@ class _SplineReference:
                    quat_conjugate(euler_to_quat(chain.joint_orient[k], "xyz")) for k in range(J1)]
         self.ra = [None if not np.any(chain.rotate_axis[k]) else
                    quat_conjugate(euler_to_quat(chain.rotate_axis[k], "xyz")) for k in range(J1)]
+        # advanced twist's local rotation Bᵀ C takes JO and RAᵀ as matrices (None where zero)
+        self.jo_matrix = [None if q is None else quat_to_matrix(q).T for q in self.jo]
+        self.jo_rows = [_const_rows(np.eye(3) if m is None else m) for m in self.jo_matrix]
+        self.ra_matrix = [None if q is None else quat_to_matrix(q) for q in self.ra]
+        # products of rest data and constant roll / twist inputs, keyed by those inputs
+        self._constants = {}
+
+    def _constant(self, key, build):
+        """``build()`` kept under ``key`` (the constant inputs it depends on; bounded)."""
+        value = self._constants.get(key)
+        if value is None:
+            if len(self._constants) >= 512:
+                self._constants.clear()
+            value = self._constants[key] = build()
+        return value
+
+    def twists(self, roll: float, twist: float) -> list:
+        """Each joint's turn about its bone's local axis by ``roll + twist·fraction`` (radians),
+        as quaternion components (tuples of floats); None for all when both are zero."""
+        def build():
+            if roll == 0.0 and twist == 0.0:
+                return [None] * len(self.fraction)
+            half = 0.5 * (roll + twist * self.fraction)
+            return [tuple(float(c) for c in (*(axis * np.sin(h)), np.cos(h)))
+                    for axis, h in zip(self.local_bones, half)]
+        return self._constant(("twists", roll, twist), build)
+
+    def twist_matrix(self, tw: tuple) -> np.ndarray:
+        """Rotation matrix ``(3, 3)`` of constant quaternion components ``tw``."""
+        return self._constant(("matrix", tw), lambda: quat_to_matrix(np.array(tw)))
+
+    def local_sandwich(self, k: int, t_prev, t_k):
+        """:func:`_local_sandwich` for constant twists (tuples of floats or None), cached."""
+        return self._constant(("sandwich", k, t_prev, t_k), lambda: _local_sandwich(self, k, t_prev, t_k))
+
+    def up_frame_times(self, k: int, axis_index: int, sign: float, tw) -> np.ndarray:
+        """``local_up_frame(k, …)ᵀ`` times the rotation of constant twist ``tw`` (None: none), ``(3, 3)``."""
+        def build():
+            local_t = self.local_up_frame(k, axis_index, sign).T
+            return local_t if tw is None else local_t @ self.twist_matrix(tw)
+        return self._constant(("up", k, axis_index, sign, tw), build)
 
     def local_up_frame(self, k: int, axis_index: int, sign: float) -> np.ndarray:
         """Joint ``k``'s constant local frame for advanced twist ``(3, 3)``: ``[bone axis, up
@@ -1184,6 +1245,27 @@ class _SplineReference:
                 ax_l = frame_from_axes(lb, np.zeros(3))[:, 1]
             frame = self._up_frames[key] = frame_from_axes(lb, ax_l)
         return frame
+
+
+def _local_sandwich(ref: _SplineReference, k: int, t_prev, t_k):
+    """Joint ``k``'s local rotation without advanced twist is ``L ⊗ q_k ⊗ R`` (see
+    :func:`_solve_framed`) with ``L = JO* ⊗ t_{k−1}*`` (None when both are identity) and
+    ``R = r_k ⊗ t_k ⊗ RA*``, twists ``t`` as quaternion components or None. Returns
+    ``(L, R, A)``: ``A (4, 4)`` is √2·(q ↦ L ⊗ q ⊗ R) when both are constant and L is not
+    None, else None."""
+    left = _qc(ref.jo[k]) if ref.jo[k] is not None else None
+    if t_prev is not None:
+        left = _qconj(t_prev) if left is None else _qmul(left, _qconj(t_prev))
+    right = ref.r[k]
+    if t_k is not None:
+        right = _qmul(right, t_k)
+    if ref.ra[k] is not None:
+        right = _qmul(right, _qc(ref.ra[k]))
+    if left is not None and all(isinstance(c, float) for c in left + right):
+        # left ⊗ q ⊗ right is linear in q: one constant 4×4 product instead of two ⊗
+        # √2 folded into the constant matrix: the entries' products 2·a·b are single products
+        return left, right, _sandwich_matrix(tuple(float(c) for c in left), tuple(float(c) for c in right), _SQRT2)
+    return left, right, None
 
 
 def _spline_reference(chain):
@@ -1237,13 +1319,15 @@ def _solve_framed(chain, inp, model: PowerBasisCurve, lengths, scale, pim):
             break
         step = _sandwich_matrix(_IDENTITY_Q, ref.r[k]) @ bend          # bend ⊗ r_k
         o = tuple(step) if prev is None else _qmul(prev, step)
-        o = tuple(np.broadcast_to(c, (F,)) for c in o)
+        o = tuple(c if np.shape(c) == (F,) else np.broadcast_to(c, (F,)) for c in o)
         quats.append(o)
         prev = o
     roll = _f(inp["roll"])
     twist = _f(inp["twist"])
     twists = [None] * (J - 1)
-    if np.any(roll != 0.0) or np.any(twist != 0.0):
+    if roll.ndim == 0 and twist.ndim == 0:
+        twists = ref.twists(float(roll), float(twist))
+    elif np.any(roll != 0.0) or np.any(twist != 0.0):
         # turning about the bone in world = turning about the bone's local axis on the right
         for k in range(J - 1):
             half = 0.5 * (roll + twist * ref.fraction[k])
@@ -1259,7 +1343,7 @@ def _solve_framed(chain, inp, model: PowerBasisCurve, lengths, scale, pim):
                     x_axis = _qrot(quats[k], (1.0, 0.0, 0.0))
                     dirs[k] = tuple(np.where(z, x_axis[i], dirs[k][i]) for i in range(3))
         constant = [tw is not None and all(isinstance(c, float) for c in tw) for tw in twists]
-        right = [quat_to_matrix(np.array(tw)) if c else None for tw, c in zip(twists, constant)]
+        right = [tw if c else None for tw, c in zip(twists, constant)]
         mats = _advanced_frames(inp, quats, dirs, pts, ref.fraction, pim, ref, right)
         if mats is not None:
             for k in range(J - 1):
@@ -1271,32 +1355,23 @@ def _solve_framed(chain, inp, model: PowerBasisCurve, lengths, scale, pim):
         if mats is None:
             # local rotation JO* ⊗ (o_{k−1} ⊗ t_{k−1})* ⊗ o_k ⊗ t_k ⊗ RA* = L ⊗ q_k ⊗ R with
             # L = JO* ⊗ t_{k−1}*, R = r_k ⊗ t_k ⊗ RA* (constants unless roll/twist are animated)
-            left = _qc(ref.jo[k]) if ref.jo[k] is not None else None
-            if k and twists[k - 1] is not None:
-                left = _qconj(twists[k - 1]) if left is None else _qmul(left, _qconj(twists[k - 1]))
-            right = ref.r[k]
-            if twists[k] is not None:
-                right = _qmul(right, twists[k])
-            if ref.ra[k] is not None:
-                right = _qmul(right, _qc(ref.ra[k]))
-            if left is not None and all(isinstance(c, float) for c in left + right):
-                # left ⊗ q ⊗ right is linear in q: one constant 4×4 product instead of two ⊗
-                # √2 folded into the constant matrix: the entries' products 2·a·b are single products
-                A = _sandwich_matrix(tuple(float(c) for c in left), tuple(float(c) for c in right), _SQRT2)
+            t_prev = twists[k - 1] if k else None
+            constant = all(t is None or all(isinstance(c, float) for c in t) for t in (t_prev, twists[k]))
+            left, right, A = ref.local_sandwich(k, t_prev, twists[k]) if constant \
+                else _local_sandwich(ref, k, t_prev, twists[k])
+            if A is not None:
                 euler_from_entries(_qentry(A @ bends[k], prescaled=True), order, (F,), out=rot[k])
                 continue
-            else:
-                local = _qmul(bends[k], right)
-                if left is not None:
-                    local = _qmul(left, local)
+            local = _qmul(bends[k], right)
+            if left is not None:
+                local = _qmul(left, local)
             euler_from_entries(_qentry(local), order, (F,), out=rot[k])
             continue
         # local rotation JOᵀ O_{k−1}ᵀ O_k RAᵀ = Bᵀ C with B = O_{k−1} JO, C = O_k RAᵀ
-        jo = np.eye(3) if ref.jo[k] is None else quat_to_matrix(ref.jo[k]).T
-        B = _const_rows(jo) if k == 0 else (mats[k - 1] if ref.jo[k] is None else _times_const(mats[k - 1], jo))
-        C = mats[k] if ref.ra[k] is None else _times_const(mats[k], quat_to_matrix(ref.ra[k]))
-        euler_from_entries(lambda r, c, B=B, C=C: _ps(((B[0][r], C[0][c]), (B[1][r], C[1][c]), (B[2][r], C[2][c]))),
-                  order, (F,), out=rot[k])
+        jo = ref.jo_matrix[k]
+        B = ref.jo_rows[k] if k == 0 else (mats[k - 1] if jo is None else _times_const(mats[k - 1], jo))
+        C = mats[k] if ref.ra_matrix[k] is None else _times_const(mats[k], ref.ra_matrix[k])
+        euler_from_entries(_transpose_product_entries(B, C), order, (F,), out=rot[k])
     return np.moveaxis(rot, 0, 1), scale, _join3(pts[0])
 
 
