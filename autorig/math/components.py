@@ -160,8 +160,12 @@ def orthonormal_apply(m, v):
     vector ``v`` (as :func:`autorig.math.orthonormalize`: X kept, Y made ⟂ X, Z = X × Y; degenerate
     matrices take that function). A constant ``v`` skips its zero and one entries."""
     m = _f(m)
-    c = matrix_components(m) if m.ndim == 2 else contiguous_components(m)
-    return components_apply(components_orthonormalize(c), v)
+    if m.ndim == 2:
+        return components_apply(components_orthonormalize(matrix_components(m)), v)
+    # Gram–Schmidt reads only X and Y: copy those six entries (Z only for the degenerate fallback)
+    t = np.moveaxis(m[..., :3, :2], (-2, -1), (0, 1)).copy()
+    xy = tuple((t[i, 0], t[i, 1], None) for i in range(3))
+    return components_apply(components_orthonormalize(xy, full=lambda: matrix_components(m)), v)
 
 
 def components_transpose(a):
