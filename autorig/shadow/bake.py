@@ -240,7 +240,7 @@ def shadow_world(rig_world: np.ndarray, shadow, rig_rest_world: np.ndarray,
     """(F, S, 4, 4) shadow joint world matrices from the rig's deform joints ``(F, J, 4, 4)``: the
     frames-first form of :func:`shadow_world_components`."""
     joint_world = [rig_world[:, j] for j in range(rig_world.shape[1])]
-    return matrices_from_components(shadow_world_components(joint_world, len(rig_world), shadow, rig_rest_world,
+    return worlds_from_components(shadow_world_components(joint_world, len(rig_world), shadow, rig_rest_world,
                                                             root_heading))
 
 
@@ -284,7 +284,7 @@ def shadow_world_components(joint_world, frames: int, shadow, rig_rest_world: np
 _IDENTITY_ROWS = np.eye(4)[:3, :, None]
 
 
-def matrices_from_components(w: np.ndarray) -> np.ndarray:
+def worlds_from_components(w: np.ndarray) -> np.ndarray:
     """Matrices ``(F, S, 4, 4)`` from components ``w (3, 4, S, F)`` (see :func:`shadow_world_components`)."""
     m = np.zeros(w.shape[3:1:-1] + (4, 4))
     m[..., :3, :] = w.transpose(3, 2, 0, 1)
@@ -292,7 +292,7 @@ def matrices_from_components(w: np.ndarray) -> np.ndarray:
     return m
 
 
-def matrix_components(world: np.ndarray) -> np.ndarray:
+def world_components(world: np.ndarray) -> np.ndarray:
     """Components ``(3, 4, S, F)`` of matrices ``world (F, S, 4, 4)`` (rows 0..2)."""
     return np.ascontiguousarray(world[..., :3, :].transpose(2, 3, 1, 0))
 
@@ -300,7 +300,7 @@ def matrix_components(world: np.ndarray) -> np.ndarray:
 def local_trs(world: np.ndarray, parents: np.ndarray):
     """Local translation (F, S, 3), rotation (F, S, 4) xyzw, scale (F, S, 3) and shear (F, S, 3) of
     ``world (F, S, 4, 4)``: the frames-first form of :func:`local_trs_components`."""
-    return tuple(part.transpose(2, 1, 0) for part in local_trs_components(matrix_components(world), parents))
+    return tuple(part.transpose(2, 1, 0) for part in local_trs_components(world_components(world), parents))
 
 
 def local_trs_components(w: np.ndarray, parents: np.ndarray):
@@ -401,7 +401,7 @@ def _decompose_components(loc: np.ndarray):
 def engine_locals(world: np.ndarray, parents: np.ndarray, extent: np.ndarray, budget: float | None = None):
     """Translation (F, S, 3), quaternion (F, S, 4) xyzw, scale (F, S, 3) and miss (F, S) for
     ``world (F, S, 4, 4)``: the frames-first form of :func:`engine_locals_components`."""
-    t, q, sc, miss = engine_locals_components(matrix_components(world), parents, extent, budget)
+    t, q, sc, miss = engine_locals_components(world_components(world), parents, extent, budget)
     return t.transpose(2, 1, 0), q.transpose(2, 1, 0), sc.transpose(2, 1, 0), miss.T
 
 

@@ -80,8 +80,8 @@ def test_shadow_world_components_are_the_frames_first_matrices(tentacle):
     rig_world = np.stack([np.broadcast_to(out[p], (6, 4, 4)) for p in plugs], axis=1)
     w = bake.shadow_world_components([out[p] for p in plugs], 6, shadow, rig.rest.world)
     frames_first = bake.shadow_world(rig_world, shadow, rig.rest.world)
-    np.testing.assert_array_equal(bake.matrices_from_components(w), frames_first)
-    np.testing.assert_array_equal(bake.matrix_components(frames_first), w)
+    np.testing.assert_array_equal(bake.worlds_from_components(w), frames_first)
+    np.testing.assert_array_equal(bake.world_components(frames_first), w)
 
 
 def test_make_continuous_matches_the_library_and_carries_the_previous_block():
@@ -113,7 +113,7 @@ def test_reduction_given_the_world_keeps_the_same_keys():
         world[:, j] = local[:, j] if p < 0 else world[:, p] @ local[:, j]
     plain = reduce_pose_tracks(t, q, s, parents, 1e-4)
     given = reduce_pose_components(t.transpose(2, 1, 0), q.transpose(2, 1, 0), s.transpose(2, 1, 0), parents, 1e-4,
-                                   world=bake.matrix_components(world))
+                                   world=bake.world_components(world))
     assert plain.keys_after == given.keys_after
     for a, b in zip(plain.rotation + plain.translation, given.rotation + given.translation):
         np.testing.assert_array_equal(a.frames, b.frames)

@@ -74,8 +74,9 @@ from autorig.graph.node import Attr, NodeType, register_node
 from autorig.graph.nodes.constraints import _scalar_enum, hold_last_good
 from autorig.math import (affine_inverse, cross, dot, euler_to_matrix, frame_from_axes, least_parallel_axis,
                           matrix_to_euler, norm, normalize, orthonormalize, transform_points, transform_vectors)
-from autorig.math.components import (components_cross, components_dot, contiguous_components, euler_from_entries,
-                                     orthonormal_apply, vector_components, vector_from_components)
+from autorig.math.components import (components_apply, components_cross, components_dot, components_transpose,
+                                     contiguous_components, euler_from_entries, matrix_components, orthonormal_apply,
+                                     vector_components, vector_from_components)
 
 __all__ = [
     "SOLVERS",
@@ -353,11 +354,6 @@ def rotates_from_quats(chain: Chain, quats) -> np.ndarray:
     return np.stack([matrix_to_euler(m[..., k, :, :], chain.rotate_order[k]) for k in range(K)], axis=-2)
 
 
-def _rows(m, v):
-    """``m (..., 3, 3) @ v`` for ``v`` given as components ``(x, y, z)``; returns components."""
-    return tuple(m[..., r, 0] * v[0] + m[..., r, 1] * v[1] + m[..., r, 2] * v[2] for r in range(3))
-
-
 class _ParentSpace:
     """World → the start joint's parent space for ``pm (..., 4, 4)``, on contiguous components:
     points and directions through the adjugate over the determinant (only two vectors per frame
@@ -398,8 +394,7 @@ class _ParentSpace:
     def normal(self, v):
         """A world plane normal (components) in the parent's space: ``pmᵀ v`` (the inverse
         transpose of the point map keeps it ⟂ the mapped plane)."""
-        a = self.a
-        return tuple(a[0][c] * v[0] + a[1][c] * v[1] + a[2][c] * v[2] for c in range(3))
+        return components_apply(components_transpose(self.a), v)
 
 
 def _any_singular(m, entries, det) -> bool:
@@ -664,7 +659,8 @@ def _solve_planar(chain: Chain, goal, *, pole=None, twist=None, plane_normal=Non
     # [d₁, N × d₁, N] C₀ = n ⊗ (cos α C₀[0] + sin α C₀[1]) + u ⊗ (sin α C₀[0] − cos α C₀[1])
     #                    + N ⊗ C₀[2]
     if ref.G is not None:
-        n, u = _rows(ref.G, n), _rows(ref.G, u)
+        G = matrix_components(ref.G)
+        n, u = components_apply(G, n), components_apply(G, u)
     N = components_cross(u, n)
     lead = np.broadcast_shapes(*(np.shape(x) for x in n + u), np.shape(cos_a), ref.C0.shape[:-2])
     C0 = ref.C0
