@@ -88,9 +88,10 @@ def run() -> list[dict]:
             path.write_text(json.dumps(long_clip(character.rig.channels, frames, spec)))
             loaded = load_clip(path)
             # Timed without tracemalloc (it slows every numpy allocation), CPU time of the best
-            # of two runs (wall time on a shared machine is noise); memory from a third, traced run.
+            # of five runs (wall time on a shared machine is noise, and CPU time still varies with the
+            # other tenants' cache pressure); memory from a further, traced run.
             seconds = float("inf")
-            for _ in range(2 if frames <= 10_000 else 1):
+            for _ in range(5 if frames <= 10_000 else 1):
                 t0 = time.process_time()
                 baked = bake_clips(character, [loaded], 0.1)
                 data = glb_bytes(character_asset(character, baked))
@@ -109,6 +110,8 @@ def run() -> list[dict]:
                          "target": "< 300 MB, flat"})
             rows.append({"benchmark": f"bake {frames:,} frames: keys written / every frame",
                          "value": baked[0].keys_kept / baked[0].keys_full, "unit": "ratio", "target": "<= 0.2"})
+            rows.append({"benchmark": f"bake {frames:,} frames: max world error (joints)",
+                         "value": baked[0].max_world_error * 1000, "unit": "mm", "target": "<= 0.1 mm"})
             rows.append({"benchmark": f"bake {frames:,} frames: animation bytes, every frame / written",
                          "value": every_frame / max(1, len(data) - base), "unit": "x", "target": ">= 5x"})
             rows.append({"benchmark": f"bake {frames:,} frames: file size (mesh {base / 1e6:.2f} MB)",

@@ -46,7 +46,7 @@ def _ribbon(g, name="rib"):
     return name
 
 
-def _time(g, plugs, inputs, repeats=3) -> tuple[float, float]:
+def _time(g, plugs, inputs, repeats=7) -> tuple[float, float]:
     """(CPU, wall) µs per 1000 frames, best of ``repeats``. CPU time (this process only)
     is the headline figure: the benchmark machine is shared, and wall time there
     mostly measures the other processes."""
@@ -108,6 +108,13 @@ def cases():
                 inputs["crv.controlPoints[6]"] = _animated_end()
             return g, ["mp.allCoordinates", "mp.rotate"], inputs
         return build
+
+    def motion_every_cv():
+        """fractionMode on a curve whose every CV moves (a skinned spine): no span is still."""
+        g, plugs, inputs = motion(True, False)()
+        wobble = _rng().normal(scale=0.3, size=(FRAMES, len(CVS), 3))
+        inputs.update({f"crv.controlPoints[{i}]": CVS[i] + wobble[:, i] for i in range(len(CVS))})
+        return g, plugs, inputs
 
     def spine_paths():
         """The ribbon spine's case (specs/biped.yaml): 5 motionPaths in fractionMode at fixed
@@ -227,6 +234,7 @@ def cases():
         "motionPath follow, fractionMode off (animated curve)": motion(False, True),
         "motionPath follow, fractionMode on (animated curve)": motion(True, True),
         "5 motionPaths fractionMode on, one animated curve (ribbon spine)": spine_paths,
+        "motionPath follow, fractionMode on (every CV animated)": motion_every_cv,
         "pointOnSurfaceInfo (ribbon 2x7)": posi,
         "closestPointOnSurface (ribbon 2x7, queries near it)": cpos(True),
         "closestPointOnSurface (ribbon 2x7, queries in a box)": cpos(False),

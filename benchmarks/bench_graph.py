@@ -2,6 +2,8 @@
 
 - a chain of 1,000 utility nodes over 10,000 frames, against the same arithmetic in plain numpy;
 - 200 joints in a hierarchy with 200 utility/expression nodes between them;
+- the fixed cost of one evaluate call (10 frames) of that hierarchy;
+- 50 stretchy joints (animated scale with segment scale compensation): every inverse world matrix;
 - single-pose edits (set the head, read the tail) per second;
 - peak memory, and whether it grows with the number of frames beyond the chunk size.
 """
@@ -48,6 +50,21 @@ def hierarchy_graph(n: int = 200) -> Graph:
         g.connect("ctl.translateX", f"{md}.input1")
         g.set_attr(f"{md}.input2", 0.5 + i * 0.01)
         g.connect(f"{md}.output", f"{j}.rotateZ")
+        prev = j
+    return g
+
+
+def stretch_chain_graph(n: int = 50) -> Graph:
+    """A chain of ``n`` joints, each with its own scale and segment scale compensation (a stretchy
+    spine): every world matrix is a rotation times its joint's scale, every inverse proven so."""
+    g = Graph()
+    prev = None
+    for i in range(n):
+        j = g.create_node("joint", f"s{i}")
+        g.set_attr(f"{j}.translateX", 0.1)
+        g.set_attr(f"{j}.jointOrient", (0.0, 0.0, 2.0 * i))
+        if prev:
+            g.parent(j, prev)
         prev = j
     return g
 
@@ -100,6 +117,20 @@ def run() -> list[dict]:
     rows.append({"benchmark": "200 joints: peak memory, 10,000 frames",
                  "value": _peak_mb(lambda: h.evaluate(["j199.worldMatrix"], inputs={"ctl.translateX": ctl})),
                  "unit": "MB", "target": "< 300 MB"})
+
+    few = np.linspace(-1.0, 1.0, 10)
+    t_few = _timed(lambda: h.evaluate(["j199.worldMatrix"], inputs={"ctl.translateX": few}), repeat=7)
+    rows.append({"benchmark": "200 joints + 200 utility nodes: one 10-frame evaluate (fixed cost per call)",
+                 "value": t_few * 1e3, "unit": "ms", "target": ""})
+
+    s = stretch_chain_graph()
+    rng = np.random.default_rng(0)
+    stretch = {f"s{i}.{attr}": rng.uniform(0.8, 1.25, (frames, 3)) for i in range(0, 50, 2)
+               for attr in ("scale", "rotate")}
+    inverse_plugs = [f"s{i}.worldInverseMatrix" for i in range(50)]
+    t_s = _timed(lambda: s.evaluate(inverse_plugs, inputs=stretch))
+    rows.append({"benchmark": "50 stretchy joints (animated scale, ssc): every worldInverseMatrix, 10,000 frames",
+                 "value": frames / t_s, "unit": "frames/s", "target": ""})
 
     edits = 200
     def single_pose():

@@ -26,6 +26,7 @@ from __future__ import annotations
 import itertools
 import json
 import math
+from operator import itemgetter
 from pathlib import Path
 from typing import Annotated, Literal, Union
 
@@ -180,6 +181,8 @@ def check_clip(loaded: LoadedClip, channels: dict) -> None:
                          did_you_mean(name, channels) or "run `autorig channels SPEC` to list them")
             continue
         size = int(np.prod(target.shape)) if target.shape else 1
+        if _values_of_size(channel.keys, size):
+            continue
         for i, (_frame, value) in enumerate(channel.keys):
             got = len(value) if isinstance(value, list) else 1
             if got != size or (size == 1 and isinstance(value, list)):
@@ -187,6 +190,17 @@ def check_clip(loaded: LoadedClip, channels: dict) -> None:
                 problems.add(f"channels.{name}.keys[{i}]: value must be {want} for this {target.type} channel",
                              loaded.positions.location(("channels", name, "keys", i, 1)))
     problems.raise_if_any(ClipError)
+
+
+def _values_of_size(keys, size: int) -> bool:
+    """True when every key's value is ``size`` numbers (a number for 1, else a list): the whole
+    channel at once (a long clip has tens of thousands of keys); False leaves the key-by-key check
+    to say which keys are wrong."""
+    values = list(map(itemgetter(1), keys))
+    types = set(map(type, values))
+    if size == 1:
+        return list not in types
+    return types == {list} and set(map(len, values)) == {size}
 
 
 # ----------------------------------------------------------------------------- sampling
@@ -197,18 +211,19 @@ class ClipSampler:
 
     ``sampler(frames)`` → graph plug -> ``(F,)`` or ``(F, 3)`` float64 in user units (degrees for
     angles), ready for ``Graph.evaluate(inputs=...)``. Each component is its own animCurve, as Maya
-    keys translateX/Y/Z separately; values are clamped to the channel's limits.
+    keys translateX/Y/Z separately (a vector channel's components share their key times, so they
+    are evaluated together); values are clamped to the channel's limits.
     """
 
     def __init__(self, clip: Clip, channels: dict):
         from autorig.math.keys import AnimCurve
 
-        self.curves: list[tuple[object, list, bool]] = []
+        self.curves: list[tuple[object, AnimCurve]] = []
         for name, keyed in clip.channels.items():
             target = channels[name]
             times, values = _key_arrays(keyed.keys)
-            curves = [AnimCurve.from_keys(times, values[:, c], keyed.interp) for c in range(values.shape[1])]
-            self.curves.append((target, curves, bool(target.shape)))
+            self.curves.append((target, AnimCurve.from_keys(times, values if target.shape else values[:, 0],
+                                                            keyed.interp)))
 
     def restricted(self, keep) -> "ClipSampler":
         """The same curves for only the graph plugs for which ``keep(plug)`` is true (no rebuild)."""
@@ -219,10 +234,8 @@ class ClipSampler:
     def __call__(self, frames) -> dict[str, np.ndarray]:
         query = np.asarray(frames, dtype=np.float64)
         out: dict[str, np.ndarray] = {}
-        for target, curves, vector in self.curves:
-            sampled = np.stack([curve(query) for curve in curves], axis=-1)
-            if not vector:
-                sampled = sampled[:, 0]
+        for target, curve in self.curves:
+            sampled = curve(query)
             if target.min is not None or target.max is not None:
                 sampled = np.clip(sampled, target.min, target.max)
             out[target.plug] = sampled
@@ -231,17 +244,29 @@ class ClipSampler:
 
 def _key_arrays(keys) -> tuple[np.ndarray, np.ndarray]:
     """Key frames ``(K,)`` and values ``(K, C)`` float64 of a channel's keys ``[(frame, value), ...]``
-    (value a number, or a list of C numbers in every key). Flat iterators: on a long clip
-    ``np.array`` of a list of small lists costs more than building the curves."""
+    (value a number, or a list of C numbers in every key). Flat iterators over ``map``: on a long
+    clip ``np.array`` of a list of small lists costs more than building the curves."""
     count = len(keys)
-    times = np.fromiter((k[0] for k in keys), dtype=np.float64, count=count)
-    width = len(keys[0][1]) if isinstance(keys[0][1], list) else None
-    if any((len(k[1]) if isinstance(k[1], list) else None) != width for k in keys):
-        raise ClipError("a channel's keys must all have the same size of value (run check_clip for where)")
-    if width is None:
-        return times, np.fromiter((k[1] for k in keys), dtype=np.float64, count=count)[:, None]
-    values = np.fromiter(itertools.chain.from_iterable(k[1] for k in keys), dtype=np.float64, count=count * width)
-    return times, values.reshape(count, width)
+    times = np.fromiter(map(itemgetter(0), keys), dtype=np.float64, count=count)
+    values = list(map(itemgetter(1), keys))
+    if not isinstance(values[0], list):
+        try:
+            return times, np.fromiter(values, dtype=np.float64, count=count)[:, None]
+        except (TypeError, ValueError):  # a list among the numbers
+            raise _mixed_sizes() from None
+    try:
+        widths = set(map(len, values))
+    except TypeError:  # a number among the lists
+        raise _mixed_sizes() from None
+    if len(widths) != 1:
+        raise _mixed_sizes()
+    width = len(values[0])
+    flat = np.fromiter(itertools.chain.from_iterable(values), dtype=np.float64, count=count * width)
+    return times, flat.reshape(count, width)
+
+
+def _mixed_sizes() -> ClipError:
+    return ClipError("a channel's keys must all have the same size of value (run check_clip for where)")
 
 
 def sample_clip(clip: Clip, channels: dict, frames: np.ndarray | None = None) -> dict[str, np.ndarray]:

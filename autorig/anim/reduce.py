@@ -315,9 +315,47 @@ def play_keys(comps: np.ndarray, mask: np.ndarray, rotation: bool = False) -> np
 def collapse_constant(frames: np.ndarray, values: np.ndarray, rotation: bool = False):
     """A track's kept keys ``frames (K,)``, ``values (K, C)``, or its first key alone when every kept
     value equals the first within :data:`CONSTANT_EPS` (a constant track is written once)."""
-    if deviation_from_first(values[:, None], rotation)[0] <= CONSTANT_EPS:
+    if track_deviations(values, np.array([len(values)]), rotation)[0] <= CONSTANT_EPS:
         return frames[:1], values[:1]
     return frames, values
+
+
+def track_deviations(values: np.ndarray, counts: np.ndarray, rotation: bool = False) -> np.ndarray:
+    """:func:`deviation_from_first` ``(N,)`` of N tracks of kept keys laid end to end: ``values (K, C)``,
+    track n its ``counts[n]`` rows (0 for a track without keys: deviation 0). Whole tracks at a time,
+    up to :data:`DEVIATION_ROWS` rows, so that the temporaries stay small beside a long bake's keys."""
+    counts = np.asarray(counts, dtype=np.int64)
+    out = np.zeros(counts.shape)
+    ends = np.cumsum(counts)
+    first_track = 0
+    while first_track < counts.size:
+        start = ends[first_track] - counts[first_track]
+        # the tracks that end within DEVIATION_ROWS rows of this one's start (at least this one)
+        last_track = max(int(np.searchsorted(ends, start + DEVIATION_ROWS, side="right")), first_track + 1)
+        group = slice(first_track, last_track)
+        out[group] = _group_deviations(values[start:ends[last_track - 1]], counts[group], rotation)
+        first_track = last_track
+    return out
+
+
+#: Rows of kept keys :func:`track_deviations` measures at once.
+DEVIATION_ROWS = 1 << 16
+
+
+def _group_deviations(values: np.ndarray, counts: np.ndarray, rotation: bool) -> np.ndarray:
+    """:func:`track_deviations` of the tracks ``counts (n,)`` whose keys are ``values (K, C)``."""
+    out = np.zeros(counts.shape)
+    keyed = counts > 0
+    if not keyed.any():
+        return out
+    comps = np.asarray(values, dtype=np.float64).T                     # (C, K)
+    starts = (np.cumsum(counts) - counts)[keyed]
+    first = np.repeat(comps[:, starts], counts[keyed], axis=1)          # each row's track's first value
+    if rotation:
+        first *= np.where(_dot(comps, first) < 0.0, -1.0, 1.0)          # sign-aligned, as _deviation
+    chord = np.sqrt(np.maximum.reduceat(_sum_sq(comps - first), starts))
+    out[keyed] = 4.0 * np.arcsin(np.minimum(chord / 2.0, 1.0)) if rotation else chord
+    return out
 
 
 # --- world poses ---------------------------------------------------------------------------
@@ -452,11 +490,8 @@ def compose_world(hierarchy: Hierarchy, still: np.ndarray, moving: np.ndarray) -
             continue
         parent = world[up[0]:up[0] + 1] if np.all(up == up[0]) else world[up]  # (n | 1, 4, 3, F)
         out = world[mid:end]
-        np.multiply(parent[:, None, 0], local[:, :, 0, None], out=out)
-        scratch = np.empty_like(out)
-        for j in (1, 2):
-            np.multiply(parent[:, None, j], local[:, :, j, None], out=scratch)
-            out += scratch
+        # W[:, k] = Σ_j M[j, k] · P[:, j] (+ P[:, 3] for k = 3): one pass, no temporaries
+        np.einsum("njif,nkjf->nkif", np.broadcast_to(parent[:, :3], (end - mid, 3, 3, frames)), local, out=out)
         out[:, 3] += parent[:, 3]
     return world
 
@@ -517,13 +552,42 @@ def depth(parents: np.ndarray) -> np.ndarray:
 # --- one chunk of a bake ----------------------------------------------------------------------
 
 @dataclass(frozen=True)
+class KeptTracks:
+    """The kept keys of one kind (translation, rotation or scale) of every joint, joint after joint:
+    frame indices ``frames (K,)`` into the chunk, values ``(K, C)``, and each joint's key count
+    ``counts (S,)``."""
+
+    frames: np.ndarray
+    values: np.ndarray
+    counts: np.ndarray
+
+    def split(self) -> list[ReducedTrack]:
+        """One :class:`ReducedTrack` per joint (views of the arrays)."""
+        ends = np.cumsum(self.counts).tolist()
+        return [ReducedTrack(self.frames[a:b], self.values[a:b]) for a, b in zip([0] + ends[:-1], ends)]
+
+
+@dataclass(frozen=True)
 class ReductionResult:
-    translation: list[ReducedTrack]
-    rotation: list[ReducedTrack]
-    scale: list[ReducedTrack]
+    """Kept keys of one chunk, per kind (:class:`KeptTracks`; per joint as ``translation``,
+    ``rotation`` and ``scale``), the largest world error and the key counts."""
+
+    kept: tuple[KeptTracks, KeptTracks, KeptTracks]
     max_world_error: float
     keys_before: int
     keys_after: int
+
+    @functools.cached_property
+    def translation(self) -> list[ReducedTrack]:
+        return self.kept[0].split()
+
+    @functools.cached_property
+    def rotation(self) -> list[ReducedTrack]:
+        return self.kept[1].split()
+
+    @functools.cached_property
+    def scale(self) -> list[ReducedTrack]:
+        return self.kept[2].split()
 
 
 class _Chunk:
@@ -646,15 +710,13 @@ def _level_order(world: np.ndarray, order: np.ndarray) -> np.ndarray:
 
 
 def _result(translation, rotation, scale, masks, error) -> ReductionResult:
-    """Per-joint kept keys from masks ``(S, F)``."""
+    """The kept keys of masks ``(S, F)``."""
     def tracks(values, mask):
         at = np.flatnonzero(mask)                                         # joint after joint
-        frames = at % mask.shape[1]
         kept = np.take(values.reshape(values.shape[0], -1), at, axis=1).T  # (K, C): one gather
-        ends = np.cumsum(np.count_nonzero(mask, axis=1)).tolist()
-        return [ReducedTrack(frames[a:b], kept[a:b]) for a, b in zip([0] + ends[:-1], ends)]
+        return KeptTracks(at % mask.shape[1], kept, np.count_nonzero(mask, axis=1))
 
     s, f = translation.shape[1:]
     kept = sum(int(m.sum()) for m in masks)
-    return ReductionResult(tracks(translation, masks[0]), tracks(rotation, masks[1]), tracks(scale, masks[2]),
+    return ReductionResult((tracks(translation, masks[0]), tracks(rotation, masks[1]), tracks(scale, masks[2])),
                            error, 3 * f * s, kept)

@@ -187,6 +187,7 @@ class Graph:
         self._cache: dict[Task, dict[str, Any]] = {}
         self._deps_cache: dict[Task, dict[Task, tuple[Connection, ...]]] = {}
         self._plan_cache: dict[tuple, _Plan] = {}
+        self._plug_cache: dict[str, PlugRef] = {}  # resolved plug names, until a node or attribute comes or goes
         self._animated_version = 0
         self.compute_count = 0
 
@@ -259,6 +260,7 @@ class Graph:
         node.dynamic[attr_name] = attr
         node._tables = None
         self._plan_cache.clear()
+        pass
 
     # ------------------------------------------------------------------ plugs
     def _node(self, name: str) -> _Node:
@@ -273,10 +275,17 @@ class Graph:
     def _plug(self, plug: str | PlugRef) -> PlugRef:
         if isinstance(plug, PlugRef):
             return plug
+        ref = self._plug_cache.get(plug) if isinstance(plug, str) else None
+        if ref is not None:
+            return ref
         node_name, segments = split_plug(plug)
         node = self._node(node_name)
         attrs, components = node.attr_tables()
-        return resolve_attr_path(node_name, plug, segments, attrs, components)
+        ref = resolve_attr_path(node_name, plug, segments, attrs, components)
+        if len(self._plug_cache) > 65536:
+            self._plug_cache.clear()
+        self._plug_cache[plug] = ref
+        return ref
 
     # ------------------------------------------------------------------ values
     def set_attr(self, plug: str, value: Any) -> None:
@@ -410,6 +419,7 @@ class Graph:
     def _topology_changed(self) -> None:
         self._deps_cache.clear()
         self._plan_cache.clear()
+        self._plug_cache.clear()
 
     # ------------------------------------------------------------------ dependencies
     def _plug_deps(self, node: str, top: str, _seen=None) -> dict[Task, tuple[Connection, ...]]:
@@ -873,6 +883,7 @@ class Graph:
                         if dep in consumers:
                             consumers[dep] += 1  # keep the source's values until then
         buffers: dict[str, np.ndarray] = {}
+        kept: set[int] = set()
         carry: dict = {}
         chunk = max(1, int(chunk_size))
         for start in range(0, frames, chunk):
@@ -887,7 +898,7 @@ class Graph:
             for task in per_chunk:
                 ctx.values[task] = self._run(task, ctx)
                 for ref in wanted_by_task.get(task, ()):
-                    self._store(buffers, ref, self._read(ref, ctx), sl, n, frames)
+                    self._store(buffers, ref, self._read(ref, ctx), sl, n, frames, kept)
                 for dep in releases[task]:
                     remaining[dep] -= 1
                     if remaining[dep] == 0:
@@ -895,7 +906,7 @@ class Graph:
                 if remaining[task] == 0:
                     del ctx.values[task]
             for ref in read_after:
-                self._store(buffers, ref, self._read(ref, ctx), sl, n, frames)
+                self._store(buffers, ref, self._read(ref, ctx), sl, n, frames, kept)
         return {str(r): _to_user(r, buffers[str(r)]) for r in refs}
 
     def _read(self, ref: PlugRef, ctx: _Context) -> Any:
@@ -907,15 +918,25 @@ class Graph:
             return self._output_value(ref, outputs)
         return self._input_value(ref, ctx)
 
-    def _store(self, buffers, ref: PlugRef, value, sl: slice, n: int, frames: int) -> None:
+    def _store(self, buffers, ref: PlugRef, value, sl: slice, n: int, frames: int, kept: set[int]) -> None:
+        """Put one chunk's ``value`` of ``ref`` into its result buffer (made on the first chunk).
+
+        An evaluation in one chunk keeps a computed array as its own buffer instead of copying it:
+        an array that owns its memory was made by this pass (stored values and inputs are only
+        ever read through views of their frames). ``kept`` holds the ids of the arrays kept so
+        far: each is kept for one plug only."""
         if isinstance(value, (np.generic, float, int, bool)):
             value = np.asarray(value)
         if not isinstance(value, np.ndarray):
             raise GraphError(f"{ref} holds {type(value).__name__} data, which cannot be evaluated over frames; "
                              "request a numeric plug")
+        key = str(ref)
         if not _is_framed(value, ref.base_ndim):
             value = np.broadcast_to(value, (n,) + value.shape)
-        key = str(ref)
+        elif n == frames and value.base is None and key not in buffers and id(value) not in kept:
+            kept.add(id(value))
+            buffers[key] = value
+            return
         buf = buffers.get(key)
         if buf is None:
             buf = buffers[key] = np.empty((frames,) + value.shape[1:], dtype=value.dtype)

@@ -191,11 +191,24 @@ class NurbsCurveData:
             return self.arc_length_table.length
         return nurbs.arc_length(self.cvs, self.knots, self.degree, self.weights)
 
+    @cached_property
+    def framed_arc_length(self) -> nurbs.FramedArcLength | None:
+        """Span-by-span arc length of an animated polynomial curve, for one fraction query
+        per frame (computed once per data object); None for other curves."""
+        if self.frames is None or self.weights is not None:
+            return None
+        return nurbs.FramedArcLength(self.cvs, self.knots, self.degree, self.span_planes)
+
     def fraction_to_parameter(self, fraction) -> np.ndarray:
-        """0..1 of arc length → parameter (…,); clamped, or wrapped on periodic curves."""
+        """0..1 of arc length → parameter (…,); clamped, or wrapped on periodic curves.
+        An animated polynomial curve with one query per frame (or one for all) is inverted
+        span by span (:class:`autorig.math.nurbs.FramedArcLength`), anything else on the
+        arc-length table."""
         steps = 0 if self.frames is None else 1
         f = np.asarray(fraction, dtype=np.float64)
         f = np.mod(f, 1.0) if self.periodic else np.clip(f, 0.0, 1.0)   # a closed loop wraps
+        if f.shape in ((), (self.frames,)) and self.framed_arc_length is not None:
+            return self.framed_arc_length.u_at_fraction(np.broadcast_to(f, (self.frames,)))
         return nurbs.u_at_fraction(self.arc_length_table, f, steps)
 
     def closest_point(self, points):
@@ -510,7 +523,7 @@ class MeshData:
             lead = q.shape[:-1]
             flat = q.reshape(-1, 3)
             qc = [np.ascontiguousarray(flat[:, i]) for i in range(3)]
-            face = self._closest_constant(flat)
+            face = self._closest_constant(flat, qc)
             bary = triangle_barycentric(self._triangles, face, qc)
             corners = np.take(self._face_corners, face, axis=1)         # (24, n)
         else:
@@ -548,15 +561,16 @@ class MeshData:
         length = np.sqrt(np.einsum("...i,...i->...", n, n))[..., None]
         return np.where(length > 1e-300, n / np.maximum(length, 1e-300), 0.0)
 
-    def _closest_constant(self, q: np.ndarray) -> np.ndarray:
-        """Closest face (n,) int64 to each point q (n, 3) of a constant mesh."""
+    def _closest_constant(self, q: np.ndarray, qc) -> np.ndarray:
+        """Closest face (n,) int64 to each point q (n, 3) of a constant mesh (``qc``: q's three
+        components, contiguous)."""
         grid = self._grid
         slot = grid.lookup(q)
         handled = slot >= 0
         if handled.all():
-            return grid.closest(q, slot)
+            return grid.closest(qc, slot)
         face = np.empty(len(q), dtype=np.int64)
-        face[handled] = grid.closest(q[handled], slot[handled])
+        face[handled] = grid.closest([c[handled] for c in qc], slot[handled])
         face[~handled] = self._closest_kdtree(q[~handled])
         return face
 
@@ -632,12 +646,18 @@ def _surface_at(faces: np.ndarray, face: np.ndarray, bary: np.ndarray, corners: 
     """The closest-point dict of :meth:`MeshData.closest_point` from the closest ``face`` (n,),
     its ``bary`` (3, n) and its :func:`_corner_rows` ``corners`` (24, n), shaped ``lead``."""
     u, v, w = bary
-    mix = corners[0:8] * u + corners[8:16] * v + corners[16:24] * w      # (8, n): position, normal, uv
+    mix = corners[0:8] * u                                             # (8, n): position, normal, uv
+    mix += corners[8:16] * v
+    mix += corners[16:24] * w
     pos, normal, uv = mix[0:3], mix[3:6], mix[6:8]
     length = np.sqrt(normal[0] * normal[0] + normal[1] * normal[1] + normal[2] * normal[2])
     ok = length > 1e-300
     normal *= 1.0 / length if ok.all() else np.divide(1.0, length, out=np.zeros_like(length), where=ok)
-    gap = [((corners[8 * k:8 * k + 3] - pos) ** 2).sum(axis=0) for k in range(3)]
+    gap = []
+    for k in range(3):
+        d = corners[8 * k:8 * k + 3] - pos
+        d *= d
+        gap.append(d[0] + d[1] + d[2])
     nearest = np.where(gap[1] < gap[0], 1, 0)
     nearest[gap[2] < np.minimum(gap[0], gap[1])] = 2
     out = lambda a, *shape: a.T.reshape(*lead, *shape)                # (n, k) views of the rows  # noqa: E731
@@ -652,9 +672,17 @@ class _ClosestTriangleGrid:
     A cell with center c and half-diagonal h lists the triangles t with
     ``reach(t) = dist(c, t) ≤ D + 2h``, D the distance from c to the mesh, nearest first:
     any point p of the cell has ``dist(p, mesh) ≤ D + h``, and a triangle farther from c
-    than ``D + 2h`` is farther than that from p. A query p then measures the first
-    candidate, d0, and keeps only the candidates with ``reach ≤ d0 + |p − c|`` (the others
-    are farther from p than d0): about half of them near the surface.
+    than ``D + 2h`` is farther than that from p. The cell also keeps c*, the point of the
+    mesh nearest to c (on its first candidate). A query p is at most ``U = |p − c*|`` from
+    the mesh (``U ≤ D + |p − c|``), so only the candidates with ``reach ≤ U + |p − c|`` can
+    be closest (the others are farther from p than c* is): about half of them near the
+    surface, a prefix of the list. Of those, a triangle t can only be closest if its tangent
+    plane bound ``reach(t) + u(t)·(p − c) ≤ U``: the distance to a triangle is a convex
+    function of p whose gradient at c is the unit vector ``u(t)`` from t's nearest point to c
+    (kept per candidate), so it never lies below that plane. Usually one or two candidates
+    survive, and only those are measured (none when one survives). The same bounds over the
+    whole cube drop, when the cell is built, the candidates no point of it can be closest to
+    (:meth:`_may_win`).
 
     Cells are built for points that reuse them: the second time a cell is looked up, or
     when two points of one batch share it (a smooth path does; scattered one-off points
@@ -688,23 +716,34 @@ class _ClosestTriangleGrid:
         self.cell = cell
         self.dims = dims.astype(np.int64)
         self.half_diagonal = 0.5 * np.sqrt(3.0) * cell
+        # The largest coordinate in the grid: the scale of the rounding of the bounds.
+        self.scale = float(np.max(np.abs([self.origin, self.origin + self.dims * cell])))
         self.slot = np.full(int(np.prod(self.dims)), self.UNSEEN, dtype=np.int32)
         self.start = np.zeros(0, dtype=np.int64)                     # per built cell (slot)
         self.count = np.zeros(0, dtype=np.int64)
         self.center = np.zeros((3, 0))                                # per built cell, components
+        self.nearest = np.zeros((3, 0))                               # c*, per built cell, components
         self.faces = np.zeros(0, dtype=np.int64)                     # per candidate, nearest first
         self.reach = np.zeros(0)
+        self.plane = np.zeros((4, 0))                                # per candidate: reach, u (see above)
 
     def lookup(self, q: np.ndarray) -> np.ndarray:
         """Cell slot (n,) of each point q (n, 3), building reused cells; -1 where the grid
         does not answer (outside it, far from the mesh, or a cell not reused yet)."""
-        ijk = np.floor((q - self.origin) * (1.0 / self.cell))
-        inside = np.all((ijk >= 0) & (ijk < self.dims), axis=-1)
-        ijk = ijk.astype(np.int64)
+        cell, inside = None, None
+        for axis in range(3):
+            f = q[:, axis] - self.origin[axis]
+            f *= 1.0 / self.cell
+            i = np.floor(f, out=f).astype(np.int64)
+            # as unsigned, a negative index (or NaN's) is beyond every dimension
+            ok = i.view(np.uint64) < self.dims[axis]
+            inside = ok if inside is None else np.logical_and(inside, ok, out=inside)
+            cell = i if cell is None else np.add(cell * self.dims[axis], i, out=i)
         if not inside.all():
-            ijk[~inside] = 0
-        cell = (ijk[:, 0] * self.dims[1] + ijk[:, 1]) * self.dims[2] + ijk[:, 2]
+            cell[~inside] = 0
         slot = self.slot[cell]
+        if inside.all() and slot.min() >= 0:          # every cell built already: the usual case
+            return slot
         new = ((slot == self.UNSEEN) | (slot == self.SEEN)) & inside
         if new.any():
             cells, uses = np.unique(cell[new], return_counts=True)
@@ -713,47 +752,77 @@ class _ClosestTriangleGrid:
             if reused.any():
                 self._build(cells[reused])
             slot = self.slot[cell]
-        slot = slot.astype(np.int64)
         slot[~inside | (slot < 0)] = -1
         return slot
 
-    def closest(self, q: np.ndarray, slot: np.ndarray) -> np.ndarray:
-        """Closest face (n,) to points q (n, 3) among their cells' (``slot`` (n,)) candidates:
-        the smallest distance, the lowest face index among equals."""
+    def closest(self, qc, slot: np.ndarray) -> np.ndarray:
+        """Closest face (n,) to points ``qc`` (components (3, n)) among their cells' (``slot``
+        (n,)) candidates: the smallest distance, the lowest face index among equals."""
         mesh = self.mesh
-        if not len(q):
+        if not len(slot):
             return np.zeros(0, dtype=np.int64)
+        # Points taken in the order of their cells: every gather from the (large) cell and
+        # candidate lists below then walks memory forward (a radix sort of 16-bit keys is cheap).
+        shift = max(len(self.start).bit_length() - 16, 0)
+        order = np.argsort((slot >> shift).astype(np.uint16), kind="stable")
+        face = np.empty(len(slot), dtype=np.int64)
+        face[order] = self._closest_sorted([c[order] for c in qc], slot[order])
+        return face
+
+    def _closest_sorted(self, qc, slot: np.ndarray) -> np.ndarray:
+        """:meth:`closest` of points ordered by cell."""
+        mesh = self.mesh
         start, count = self.start[slot], self.count[slot]
-        qc = [np.ascontiguousarray(q[:, i]) for i in range(3)]
-        # The first candidate bounds the distance; a candidate can only win if its reach
-        # minus the point's offset from the center is within that bound.
-        first = self.faces[start]
-        d2_first = triangle_distance2(mesh._triangles, first, qc)
-        gap = [c - np.take(center, slot) for c, center in zip(qc, self.center)]
-        limit = np.sqrt(d2_first) + np.sqrt(gap[0] * gap[0] + gap[1] * gap[1] + gap[2] * gap[2])
-        limit += 1e-9 * (limit + self.half_diagonal)                  # rounding of the bounds
-        # Candidates within the limit: a prefix of each cell's run (nearest first), found by
-        # a binary search inside every run at once (a few steps: runs are short).
-        lo, hi = start + 1, start + count
-        for _ in range(int(count.max()).bit_length()):
-            mid = (lo + hi) >> 1
-            active = lo < hi
-            within = np.take(self.reach, mid, mode="clip") <= limit
-            lo = np.where(active & within, mid + 1, lo)
-            hi = np.where(active & ~within, mid, hi)
-        count = lo - start - 1                                          # kept after the first
-        face = first
-        more = np.flatnonzero(count)
-        if len(more):
-            pair, offset = _runs(start + 1, count)
-            tri = self.faces[pair]
-            d2 = triangle_distance2(mesh._triangles, tri, [np.repeat(c, count) for c in qc])
-            offset = offset[more]                                       # the non-empty runs
-            low = np.minimum.reduceat(d2, offset)
-            best = np.minimum.reduceat(np.where(d2 <= np.repeat(low, count[more]), tri, len(mesh.faces)), offset)
-            d2_first, first_more = d2_first[more], first[more]
-            face = first.copy()
-            face[more] = np.where((low < d2_first) | ((low == d2_first) & (best < first_more)), best, first_more)
+        end = start + count
+        # U = |p − c*| and the limit U + |p − c| of the candidates' reach (see the class docstring).
+        gap = np.take(self.center, slot, axis=1)                       # becomes p − c
+        nearest = np.take(self.nearest, slot, axis=1)
+        gap2 = near2 = None
+        for c, center, near in zip(qc, gap, nearest):
+            np.subtract(c, center, out=center)
+            near -= c
+            gap2 = center * center if gap2 is None else np.add(gap2, center * center, out=gap2)
+            near2 = near * near if near2 is None else np.add(near2, near * near, out=near2)
+        bound = np.sqrt(near2, out=near2)                               # U
+        bound += 1e-9 * (bound + self.half_diagonal) + 1e-12 * self.scale   # rounding of the bounds
+        limit = np.sqrt(gap2, out=gap2)
+        limit += bound
+        # The candidates within the limit are a prefix of each cell's run (nearest first; the
+        # first always qualifies): its last one, found by binary lifting in every run at once.
+        last = start.copy()
+        bits = (int(count.max()) - 1).bit_length()                     # steps 2^(b−1) … 1 reach offsets < 2^b
+        step = 1 << (bits - 1) if bits else 0
+        while step:
+            probe = last + step
+            within = probe < end
+            within &= np.take(self.reach, probe, mode="clip") <= limit
+            np.add(last, step, out=last, where=within)
+            step >>= 1
+        count = last - start + 1
+        # Of those, the ones whose tangent plane bound is within U (the first always is: its
+        # plane is the nearest point c*'s, and U = |p − c*| ≥ u·(p − c*)).
+        pair, offset = _runs(start, count)
+        plane = np.take(self.plane, pair, axis=1)
+        lower = plane[0]                                               # reach + u·(p − c) ≤ dist(p, t)
+        for k in range(3):
+            lower += plane[k + 1] * np.repeat(gap[k], count)
+        alive = lower <= np.repeat(bound, count)
+        alive[offset] = True
+        pair = pair[alive]
+        count = np.add.reduceat(alive, offset)
+        offset = np.cumsum(count) - count
+        tri = self.faces[pair]
+        more = np.flatnonzero(count > 1)                                # a lone survivor wins unmeasured
+        if not len(more):
+            return tri
+        face = tri[offset]
+        count = count[more]
+        sub, suboff = _runs(offset[more], count)
+        tri = tri[sub]
+        d2 = triangle_distance2(mesh._triangles, tri, [np.repeat(c[more], count) for c in qc])
+        low = np.minimum.reduceat(d2, suboff)
+        tri[d2 > np.repeat(low, count)] = len(mesh.faces)              # the lowest index among the nearest
+        face[more] = np.minimum.reduceat(tri, suboff)
         return face
 
     def _build(self, cells: np.ndarray) -> None:
@@ -789,13 +858,55 @@ class _ClosestTriangleGrid:
         rows, faces, reach = (np.concatenate(x) for x in (found_cells, found_faces, found_reach))
         order = np.lexsort((faces, reach, rows))                       # per cell, nearest first
         rows, faces, reach = rows[order], faces[order], reach[order]
+        center = np.ascontiguousarray(centers[rows].T)                 # (3, candidates)
+        nearest = self._nearest_points(center, faces)
+        plane = self._tangent_planes(center, nearest, reach)
+        keep = self._may_win(rows, reach, plane)
+        rows, faces, reach, nearest, plane = rows[keep], faces[keep], reach[keep], nearest[:, keep], plane[:, keep]
         built, first, count = np.unique(rows, return_index=True, return_counts=True)
         self.slot[cells[built]] = np.arange(len(self.start), len(self.start) + len(built))
         self.start = np.concatenate([self.start, len(self.faces) + first])
         self.count = np.concatenate([self.count, count])
         self.center = np.concatenate([self.center, centers[built].T], axis=1)
+        self.nearest = np.concatenate([self.nearest, nearest[:, first]], axis=1)
         self.faces = np.concatenate([self.faces, faces])
         self.reach = np.concatenate([self.reach, reach])
+        self.plane = np.concatenate([self.plane, plane], axis=1)
+
+    def _may_win(self, rows: np.ndarray, reach: np.ndarray, plane: np.ndarray) -> np.ndarray:
+        """False (n,) for the candidates no point of their cell can be closest to (``rows`` (n,):
+        their cells, each cell's run nearest first; ``plane`` (4, n): :meth:`_tangent_planes`).
+
+        With the first candidate at distance D > h along u₁ (c* = c − D·u₁), every point
+        p = c + g of the cell has ``dist(p, mesh) ≤ |g + D·u₁| ≤ D + u₁·g + h²/(2(D − h))``
+        (expand the square), while ``dist(p, t) ≥ reach(t) + u(t)·g``. Over the cell's cube
+        (half side s), ``(u(t) − u₁)·g ≥ −s·|u(t) − u₁|₁``: a candidate whose reach exceeds
+        ``D + h²/(2(D − h)) + s·|u(t) − u₁|₁`` is farther than the mesh from every point."""
+        _, first = np.unique(rows, return_index=True)
+        at = np.repeat(first, np.diff(np.append(first, len(rows))))   # each candidate's cell's first
+        d, h = reach[at], self.half_diagonal
+        spread = np.abs(plane[1:] - plane[1:, at]).sum(axis=0) * (0.5 * self.cell)
+        far = (d > h) & np.isfinite(plane[0, at]) & np.isfinite(plane[0])
+        curve = h * h / (2.0 * np.where(far, d - h, 1.0))
+        slack = 1e-8 * (d + h) + 1e-12 * self.scale                     # rounding of the bounds
+        return ~(far & (reach - d - curve - slack > spread))
+
+    def _nearest_points(self, points: np.ndarray, faces: np.ndarray) -> np.ndarray:
+        """Components (3, n) of the closest points of triangles ``faces`` (n,) to ``points`` (3, n)."""
+        mesh = self.mesh
+        bary = triangle_barycentric(mesh._triangles, faces, points)
+        corners = mesh.vertices[mesh.faces[faces]]                        # (n, 3, 3)
+        return np.einsum("kn,nkd->dn", bary, corners)
+
+    def _tangent_planes(self, center: np.ndarray, nearest: np.ndarray, reach: np.ndarray) -> np.ndarray:
+        """(4, n) rows ``reach, u`` of the candidates' tangent plane bounds (see the class docstring):
+        ``u = (c − nearest) / reach``. A center (nearly) on the triangle has no usable gradient
+        (its direction would be rounding): the bound ``-inf`` keeps that candidate always."""
+        plane = np.zeros((4, len(reach)))
+        usable = reach > 1e-6 * self.scale                             # u's rounding then ≤ 1e-9
+        plane[0] = np.where(usable, reach, -np.inf)
+        plane[1:, usable] = (center[:, usable] - nearest[:, usable]) / reach[usable]
+        return plane
 
 
 def _runs(start: np.ndarray, count: np.ndarray):

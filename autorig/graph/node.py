@@ -164,10 +164,11 @@ class NodeType:
 
     Matrix facts travel with the values: a compute may return, under the key
     :data:`RIGID`, the names of its matrix outputs that are rigid (rotation and
-    translation only) for every frame, as proven by its inputs' structure (not
-    by a numeric test); ``inverse_outputs`` pairs a matrix output with the
-    output holding its inverse. Readers ask ``inp.rigid(name)`` and
-    ``inp.inverse(name)``.
+    translation only) for every frame, and under :data:`SCALED` a dict of matrix
+    outputs whose 3×3 is a rotation times ``diag(s)``, each with that ``s``, as
+    proven by its inputs' structure (not by a numeric test); ``inverse_outputs``
+    pairs a matrix output with the output holding its inverse. Readers ask
+    ``inp.rigid(name)``, ``inp.scaled(name)`` and ``inp.inverse(name)``.
     """
 
     type_name: ClassVar[str] = ""
@@ -255,6 +256,9 @@ def _ensure_builtin_nodes() -> None:
 
 #: Key of a compute result listing its matrix outputs that are rigid for every frame (see NodeType).
 RIGID = "<rigid>"
+#: Key of a compute result mapping matrix outputs to ``s (…,3)``: the output's 3×3 is an orthonormal
+#: matrix times ``diag(s)`` for every frame, ``s`` not all ones (see NodeType). A DAG node's own scale.
+SCALED = "<scaled>"
 
 
 class Inputs:
@@ -299,7 +303,19 @@ class Inputs:
             outputs, attr, _impl = source
             return attr in outputs.get(RIGID, ())
         value = self[name]
-        return isinstance(value, np.ndarray) and value.shape == (4, 4) and is_rigid(value)
+        if not (isinstance(value, np.ndarray) and value.shape == (4, 4)):
+            return False
+        return value.tolist() == _IDENTITY or is_rigid(value)  # the unparented default first: no arithmetic
+
+    def scaled(self, name: str):
+        """``s (…,3)`` when matrix input ``name`` is an orthonormal matrix times ``diag(s)`` for every
+        frame, as its source output declared (:data:`SCALED`); else None."""
+        source = self._source(name) if self._source is not None else None
+        if source is None:
+            return None
+        outputs, attr, _impl = source
+        scaled = outputs.get(SCALED)
+        return None if scaled is None else scaled.get(attr)
 
     def inverse(self, name: str):
         """A zero-argument callable giving the inverse of matrix input ``name`` (``(4,4)`` or
@@ -316,6 +332,9 @@ class Inputs:
         if self.rigid(name):
             return lambda: rigid_inverse(value)
         return lambda: affine_inverse(value)
+
+
+_IDENTITY = np.eye(4).tolist()
 
 
 def _read_output(outputs: dict, name: str) -> Any:

@@ -34,6 +34,7 @@ __all__ = [
     "components_animated",
     "components_apply",
     "orthonormal_apply",
+    "orthonormal_components",
     "components_transpose",
     "components_shape",
     "matrix_from_components",
@@ -53,6 +54,7 @@ __all__ = [
     "cquat_unit",
     "cquat_slerp",
     "contiguous_components",
+    "affine_components",
     "components_to_euler",
     "euler_from_entries",
 ]
@@ -159,13 +161,20 @@ def orthonormal_apply(m, v):
     """Components of ``orthonormalize(m) @ v`` for matrices ``m (..., ≥3, ≥3)`` and a component
     vector ``v`` (as :func:`autorig.math.orthonormalize`: X kept, Y made ⟂ X, Z = X × Y; degenerate
     matrices take that function). A constant ``v`` skips its zero and one entries."""
+    return components_apply(orthonormal_components(m), v)
+
+
+def orthonormal_components(m):
+    """Component matrix of ``orthonormalize(m)`` for packed matrices ``m (..., ≥3, ≥3)`` (a constant
+    gives floats): :func:`components_orthonormalize` on contiguous copies of the X and Y columns,
+    the only ones Gram–Schmidt reads (Z only for the degenerate fallback): one pass over the
+    strided array instead of two reads of each entry."""
     m = _f(m)
     if m.ndim == 2:
-        return components_apply(components_orthonormalize(matrix_components(m)), v)
-    # Gram–Schmidt reads only X and Y: copy those six entries (Z only for the degenerate fallback)
+        return components_orthonormalize(matrix_components(m))
     t = np.moveaxis(m[..., :3, :2], (-2, -1), (0, 1)).copy()
     xy = tuple((t[i, 0], t[i, 1], None) for i in range(3))
-    return components_apply(components_orthonormalize(xy, full=lambda: matrix_components(m)), v)
+    return components_orthonormalize(xy, full=lambda: matrix_components(m))
 
 
 def components_transpose(a):
@@ -459,6 +468,14 @@ def contiguous_components(m):
     worth it when each entry is read several times, as in a product)."""
     t = np.moveaxis(_f(m)[..., :3, :3], (-2, -1), (0, 1)).copy()
     return tuple(tuple(t[i, j] for j in range(3)) for i in range(3))
+
+
+def affine_components(m):
+    """``(linear, translation)`` of animated affine ``m (..., 4, 4)``: the component matrix of its upper
+    3×3 and the components of its translation column, as contiguous copies made in one pass over
+    the top three rows (a product reads each entry several times; the strided array is read once)."""
+    t = np.moveaxis(_f(m)[..., :3, :], (-2, -1), (0, 1)).copy()          # (3, 4, ...)
+    return tuple(tuple(t[i, j] for j in range(3)) for i in range(3)), (t[0, 3], t[1, 3], t[2, 3])
 
 
 def euler_from_entries(entry, rotate_order, lead: tuple, out=None) -> np.ndarray:

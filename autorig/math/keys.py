@@ -34,6 +34,11 @@ end value), ``linear`` (1, continue along the end key's in/out slope), ``cycle``
 
 Times are whatever the curve's input is (frames for animCurveT*, the driver's value
 for driven keys); tangents are slopes in value per unit of that input.
+
+Several curves that share their key times and tangent types (the X, Y and Z of a clip's
+vector channel, as Maya keys translateX/Y/Z) evaluate as one: values ``(n, C)`` give
+slopes ``(n, C)`` and, at queries ``(...)``, values ``(..., C)``, each component exactly
+as its own curve would (one span search and one set of span cubics for all of them).
 """
 
 from __future__ import annotations
@@ -107,72 +112,110 @@ def _safe_div(a, b):
     return np.where(ok, a / np.where(ok, b, 1.0), 0.0)
 
 
+def _per_key(x: np.ndarray, components: tuple) -> np.ndarray:
+    """``x (n,)`` (one entry per key or query) viewed as ``(n, 1, ...)`` to broadcast against
+    values ``(n, *components)``; ``x`` itself for single curves."""
+    return x.reshape(x.shape + (1,) * len(components)) if components else x
+
+
+def _ends(first, middle: np.ndarray, last) -> np.ndarray:
+    """``middle (m, ...)`` with one row of ``first`` before it and one of ``last`` after it (None: no row)."""
+    parts = [middle]
+    if first is not None:
+        parts.insert(0, np.full((1,) + middle.shape[1:], first))
+    if last is not None:
+        parts.append(np.full((1,) + middle.shape[1:], last))
+    return np.concatenate(parts)
+
+
 def compute_slopes(times, values, in_types="auto", out_types="auto", in_fixed=None, out_fixed=None):
     """Slopes (value per unit time) of each key's in- and out-tangent.
 
-    ``times``, ``values``: ``(n,)`` keys, times ascending. ``in_types``/``out_types``:
-    one type for all keys or ``(n,)`` names/Maya ints. ``in_fixed``/``out_fixed``:
-    ``(n,)`` slopes used where the type is ``fixed`` (default 0).
-    Returns ``(in_slope (n,), out_slope (n,))`` float64.
+    ``times``: ``(n,)`` key times, ascending; ``values``: ``(n,)`` keys, or ``(n, C)`` for C curves
+    sharing those times and tangent types. ``in_types``/``out_types``: one type for all keys or
+    ``(n,)`` names/Maya ints. ``in_fixed``/``out_fixed``: slopes of ``values``' shape used where
+    the type is ``fixed`` (default 0).
+    Returns ``(in_slope, out_slope)`` float64 of ``values``' shape.
     """
     t = np.asarray(times, dtype=np.float64)
     v = np.asarray(values, dtype=np.float64)
     n = t.shape[0]
     kin, kout = _codes(in_types, n), _codes(out_types, n)
+    components = v.shape[1:]
     if n == 0:
-        return np.zeros(0), np.zeros(0)
+        return np.zeros(v.shape), np.zeros(v.shape)
+    kin, kout = _per_key(kin, components), _per_key(kout, components)
     if n == 1:
-        fixed_in = np.zeros(1) if in_fixed is None else np.asarray(in_fixed, dtype=np.float64)
-        fixed_out = np.zeros(1) if out_fixed is None else np.asarray(out_fixed, dtype=np.float64)
+        fixed_in = np.zeros(v.shape) if in_fixed is None else np.asarray(in_fixed, dtype=np.float64)
+        fixed_out = np.zeros(v.shape) if out_fixed is None else np.asarray(out_fixed, dtype=np.float64)
         return np.where(kin == _FIXED, fixed_in, 0.0), np.where(kout == _FIXED, fixed_out, 0.0)
 
     dt = np.diff(t)
-    dv = np.diff(v)
-    span = _safe_div(dv, dt)                                   # (n-1,) slope of each span
+    dv = np.diff(v, axis=0)
+    span = _safe_div(dv, _per_key(dt, components))             # (n-1, ...) slope of each span
     left = np.concatenate([span[:1], span])                    # slope of the span before key k
     right = np.concatenate([span, span[-1:]])                  # slope of the span after key k
     interior = np.zeros(n, dtype=bool)
     interior[1:-1] = True
+    interior = _per_key(interior, components)
+
+    # copies: a curve of one type keeps its slopes as they are (never the caller's arrays)
+    fixed_in = np.zeros(v.shape) if in_fixed is None else np.array(in_fixed, dtype=np.float64)
+    fixed_out = np.zeros(v.shape) if out_fixed is None else np.array(out_fixed, dtype=np.float64)
+    slopes_in, slopes_out = {_FIXED: fixed_in, _LINEAR: left}, {_FIXED: fixed_out, _LINEAR: right}
+    used = set(np.unique(kin).tolist()) | set(np.unique(kout).tolist())  # only these types are computed
+    if not used & {_SPLINE, _CLAMPED, _PLATEAU, _AUTO}:
+        return _pick(kin, slopes_in, v.shape), _pick(kout, slopes_out, v.shape)
 
     # spline: central difference inside, one-sided at the ends
     spline = left.copy()
     spline[-1] = span[-1]
-    spline[1:-1] = _safe_div(v[2:] - v[:-2], t[2:] - t[:-2])
+    spline[1:-1] = _safe_div(v[2:] - v[:-2], _per_key(t[2:] - t[:-2], components))
+    slopes_in[_SPLINE] = slopes_out[_SPLINE] = spline
 
-    # auto: spline limited to 3x each one-sided slope; 0 at extremes and at the ends
-    prev3, next3 = 3.0 * left, 3.0 * right
-    same_side = (np.sign(prev3) == np.sign(next3)) & (np.sign(spline) == np.sign(next3)) & (next3 != 0) & (prev3 != 0)
-    limit = np.minimum(np.abs(prev3), np.abs(next3))
-    auto = np.where(interior & same_side, np.sign(spline) * np.minimum(np.abs(spline), limit), 0.0)
+    if _AUTO in used:
+        # auto: spline limited to 3x each one-sided slope; 0 at extremes and at the ends
+        prev3, next3 = 3.0 * left, 3.0 * right
+        same_side = (np.sign(prev3) == np.sign(next3)) & (np.sign(spline) == np.sign(next3)) & (next3 != 0) & \
+            (prev3 != 0)
+        limit = np.minimum(np.abs(prev3), np.abs(next3))
+        auto = np.where(interior & same_side, np.sign(spline) * np.minimum(np.abs(spline), limit), 0.0)
+        slopes_in[_AUTO] = slopes_out[_AUTO] = auto
 
-    # clamped: spline, flat where a neighbour's value is within the tolerance
-    dv_prev = np.abs(np.concatenate([[np.inf], dv]))
-    dv_next = np.abs(np.concatenate([dv, [np.inf]]))
-    near = (dv_prev <= CLAMPED_TOLERANCE) | (dv_next <= CLAMPED_TOLERANCE)
-    clamped = np.where(near, 0.0, spline)
+    if _CLAMPED in used:
+        # clamped: spline, flat where a neighbour's value is within the tolerance
+        dv_prev = np.abs(_ends(np.inf, dv, None))
+        dv_next = np.abs(_ends(None, dv, np.inf))
+        near = (dv_prev <= CLAMPED_TOLERANCE) | (dv_next <= CLAMPED_TOLERANCE)
+        slopes_in[_CLAMPED] = slopes_out[_CLAMPED] = np.where(near, 0.0, spline)
 
-    # plateau: flat at the ends and extremes; a side whose control point would pass the
-    # neighbouring key's value goes flat
-    extreme = (np.concatenate([[0.0], dv]) * np.concatenate([dv, [0.0]])) <= 0
-    dt_prev = np.concatenate([[0.0], dt])
-    dt_next = np.concatenate([dt, [0.0]])
-    over_in = np.abs(spline * dt_prev / 3.0) > np.abs(np.concatenate([[0.0], dv]))
-    over_out = np.abs(spline * dt_next / 3.0) > np.abs(np.concatenate([dv, [0.0]]))
-    plateau_ok = interior & ~extreme
-    plateau_in = np.where(plateau_ok & ~over_in, spline, 0.0)
-    plateau_out = np.where(plateau_ok & ~over_out, spline, 0.0)
+    if _PLATEAU in used:
+        # plateau: flat at the ends and extremes; a side whose control point would pass the
+        # neighbouring key's value goes flat
+        dv_before, dv_after = _ends(0.0, dv, None), _ends(None, dv, 0.0)
+        extreme = (dv_before * dv_after) <= 0
+        dt_prev = _per_key(_ends(0.0, dt, None), components)
+        dt_next = _per_key(_ends(None, dt, 0.0), components)
+        over_in = np.abs(spline * dt_prev / 3.0) > np.abs(dv_before)
+        over_out = np.abs(spline * dt_next / 3.0) > np.abs(dv_after)
+        plateau_ok = interior & ~extreme
+        slopes_in[_PLATEAU] = np.where(plateau_ok & ~over_in, spline, 0.0)
+        slopes_out[_PLATEAU] = np.where(plateau_ok & ~over_out, spline, 0.0)
 
-    fixed_in = np.zeros(n) if in_fixed is None else np.asarray(in_fixed, dtype=np.float64)
-    fixed_out = np.zeros(n) if out_fixed is None else np.asarray(out_fixed, dtype=np.float64)
+    return _pick(kin, slopes_in, v.shape), _pick(kout, slopes_out, v.shape)
 
-    def pick(codes, linear, plateau, fixed):
-        return np.select(
-            [codes == _FIXED, codes == _LINEAR, codes == _SPLINE, codes == _CLAMPED, codes == _PLATEAU,
-             codes == _AUTO],
-            [fixed, linear, spline, clamped, plateau, auto],
-            default=0.0)  # flat, step, stepnext
 
-    return pick(kin, left, plateau_in, fixed_in), pick(kout, right, plateau_out, fixed_out)
+def _pick(codes: np.ndarray, slopes: dict, shape: tuple) -> np.ndarray:
+    """Per key, the slope ``slopes[code]`` of its tangent type ``codes`` (0 for flat, step and
+    stepnext), of ``shape``; one type for every key takes its slopes as they are."""
+    kinds = np.unique(codes)
+    if kinds.size == 1:
+        chosen = slopes.get(int(kinds[0]))
+        if chosen is None:
+            return np.zeros(shape)
+        if chosen.shape == shape:
+            return chosen
+    return np.select([codes == code for code in slopes], list(slopes.values()), default=0.0)
 
 
 def _wrap(q, t0, t1, mode_pre: int, mode_post: int):
@@ -212,18 +255,20 @@ def _wrap(q, t0, t1, mode_pre: int, mode_post: int):
 
 
 def _span_polynomials(t, v, in_slope, out_slope, out_types, in_types):
-    """Each span's cubic in ``s = time - t[k]``: coefficients ``(n-1, 4)`` (c0..c3).
+    """Each span's cubic in ``s = time - t[k]``: coefficients ``(n-1, 4, ...)`` (c0..c3, then the
+    components of values ``(n, ...)``).
 
     Hermite spans use AnimX's coefficients from the first key's out-slope and the
     last key's in-slope; linear spans are lines; step spans hold the first value.
     A span of zero length holds its first value.
     """
+    components = v.shape[1:]
     dx = np.diff(t)
     ok = dx > 0
-    dxs = np.where(ok, dx, 1.0)
-    dy = np.diff(v)
+    dxs = _per_key(np.where(ok, dx, 1.0), components)
+    dy = np.diff(v, axis=0)
     m0, m1 = out_slope[:-1], in_slope[1:]
-    c = np.empty((t.shape[0] - 1, 4))
+    c = np.empty((t.shape[0] - 1, 4) + components)
     c[:, 0] = v[:-1]
     c[:, 1] = m0
     c[:, 2] = (3.0 * dy - dxs * (2.0 * m0 + m1)) / (dxs * dxs)
@@ -237,9 +282,11 @@ def _span_polynomials(t, v, in_slope, out_slope, out_types, in_types):
 
 
 def _evaluate_inside(q, t, v, in_slope, out_slope, out_types, in_types):
-    """Evaluate query times ``q`` (any shape) already clipped to [t[0], t[-1]]. Only the spans
-    the queries reach have their cubics built (:func:`_span_polynomials`): a long curve sampled
-    chunk by chunk builds each span about once and keeps none."""
+    """Evaluate query times ``q`` (any shape) already clipped to [t[0], t[-1]] → ``q``'s shape
+    and then values' components. Only the spans the queries reach have their cubics built
+    (:func:`_span_polynomials`): a long curve sampled chunk by chunk builds each span about
+    once and keeps none."""
+    components = v.shape[1:]
     first, last = _span_window(q, t)
     keys = slice(first, last + 2)
     t, v, out_types = t[keys], v[keys], out_types[keys]
@@ -247,14 +294,25 @@ def _evaluate_inside(q, t, v, in_slope, out_slope, out_types, in_types):
     n = t.shape[0]
     k = np.clip(np.searchsorted(t, q, side="right") - 1, 0, n - 2)
     s = q - t[k]
-    c = coeffs[k]                                    # (..., 4) gathered once
-    value = ((c[..., 3] * s + c[..., 2]) * s + c[..., 1]) * s + c[..., 0]
+    c = np.take(coeffs, k, axis=0)                   # (..., 4, ...) gathered once
+    c0, c1, c2, c3 = (c[(Ellipsis, j) + (slice(None),) * len(components)] for j in range(4))
+    s = _per_key(s, components)
+    value = np.multiply(c3, s, out=np.empty(np.broadcast_shapes(c3.shape, s.shape)))  # an array even for one query
+    # Horner's rule, ((c3·s + c2)·s + c1)·s + c0, in place
+    value += c2
+    value *= s
+    value += c1
+    value *= s
+    value += c0
     stepnext = out_types[:-1] == _STEPNEXT
     if stepnext.any():
         # jumps to the next key's value just after the first key
-        value = np.where(stepnext[k] & (s > 0), v[k + 1], value)
+        value = np.where(_per_key(stepnext[k], components) & (s > 0), v[k + 1], value)
     # exactly on the last key (or past it, after clipping): the last key's value
-    return np.where(q >= t[-1], v[-1], value)
+    last = q >= t[-1]
+    if last.any():
+        value[last] = v[-1]
+    return value
 
 
 def _span_window(q, t) -> tuple[int, int]:
@@ -272,27 +330,29 @@ def evaluate_curve(query, times, values, in_slope, out_slope, in_types="auto", o
                    pre_infinity="constant", post_infinity="constant"):
     """Evaluate an animCurve at every query time at once.
 
-    ``query``: any shape (frames, or a driver's values). ``times``, ``values``,
-    ``in_slope``, ``out_slope``: ``(n,)`` keys (slopes from :func:`compute_slopes`).
-    ``in_types``/``out_types``: as for :func:`compute_slopes` (step/stepnext/linear
-    spans are decided by them). Returns float64 of ``query``'s shape; a curve
-    without keys evaluates to 0, a single key to its value.
+    ``query``: any shape (frames, or a driver's values). ``times``: ``(n,)`` key times;
+    ``values``, ``in_slope``, ``out_slope``: ``(n,)`` keys (slopes from :func:`compute_slopes`),
+    or ``(n, C)`` for C curves sharing the times and tangent types. ``in_types``/``out_types``:
+    as for :func:`compute_slopes` (step/stepnext/linear spans are decided by them). Returns
+    float64 of ``query``'s shape (then C for several curves); a curve without keys evaluates
+    to 0, a single key to its value.
     """
     q = np.asarray(query, dtype=np.float64)
     t = np.asarray(times, dtype=np.float64)
     v = np.asarray(values, dtype=np.float64)
     n = t.shape[0]
+    components = v.shape[1:]
     if n == 0:
-        return np.zeros(q.shape)
+        return np.zeros(q.shape + components)
     if n == 1:
-        return np.full(q.shape, v[0])
+        return np.full(q.shape + components, v[0])
     kin, kout = _codes(in_types, n), _codes(out_types, n)
     in_slope = np.asarray(in_slope, dtype=np.float64)
     out_slope = np.asarray(out_slope, dtype=np.float64)
     pre, post = infinity_code(pre_infinity), infinity_code(post_infinity)
     t0, t1 = t[0], t[-1]
     if t1 <= t0:
-        return np.full(q.shape, v[-1])
+        return np.full(q.shape + components, v[-1])
 
     mapped, cycles = _wrap(q, t0, t1, pre, post)
     inside = np.clip(mapped, t0, t1)
@@ -300,17 +360,18 @@ def evaluate_curve(query, times, values, in_slope, out_slope, in_types="auto", o
     if pre == 4 or post == 4:
         # cycleRelative: each cycle is offset by the curve's total change
         use = ((cycles < 0) & (pre == 4)) | ((cycles > 0) & (post == 4))
-        value = np.where(use, value + cycles * (v[-1] - v[0]), value)
+        value = np.where(_per_key(use, components), value + _per_key(cycles, components) * (v[-1] - v[0]), value)
     if pre == 1:
-        value = np.where(q < t0, v[0] - (t0 - q) * in_slope[0], value)
+        value = np.where(_per_key(q < t0, components), v[0] - _per_key(t0 - q, components) * in_slope[0], value)
     if post == 1:
-        value = np.where(q > t1, v[-1] + (q - t1) * out_slope[-1], value)
+        value = np.where(_per_key(q > t1, components), v[-1] + _per_key(q - t1, components) * out_slope[-1], value)
     return value
 
 
 @dataclass(frozen=True)
 class AnimCurve:
-    """A keyed curve with its slopes computed once; ``curve(query)`` evaluates it.
+    """A keyed curve with its slopes computed once; ``curve(query)`` evaluates it. Values ``(n, C)``:
+    C curves sharing their key times and tangent types, evaluated together (``(..., C)``).
 
     >>> c = AnimCurve.from_keys([0, 1, 2], [0, 1, 3], "spline")
     >>> float(c.in_slope[1])
@@ -334,8 +395,9 @@ class AnimCurve:
         need no change (so the components of a clip channel share one array of key times), and
         the in-slopes serve as out-slopes where they are equal."""
         t = np.asarray(times, dtype=np.float64).reshape(-1)
-        v = np.asarray(values, dtype=np.float64).reshape(-1)
-        if t.shape != v.shape:
+        v = np.asarray(values, dtype=np.float64)
+        v = v.reshape(-1) if v.ndim <= 1 else v
+        if t.shape[:1] != v.shape[:1]:
             raise ValueError(f"{t.shape[0]} key times but {v.shape[0]} key values")
         n = t.shape[0]
         kin = _codes(tangent if in_tangent is None else in_tangent, n)

@@ -27,6 +27,7 @@ __all__ = [
     "decompose",
     "compose",
     "rigid_inverse",
+    "scaled_rigid_inverse",
     "is_rigid",
     "affine_inverse",
     "inverse3",
@@ -322,6 +323,39 @@ def rigid_inverse(m) -> np.ndarray:
         x += out[..., i, 2] * t2
         np.negative(x, out=out[..., i, 3])
     out[..., 3, :3] = 0.0
+    out[..., 3, 3] = 1.0
+    return out
+
+
+def scaled_rigid_inverse(m, scale) -> np.ndarray:
+    """Inverse of ``m (..., 4, 4)`` whose 3×3 is ``Q @ diag(scale)``, ``Q`` orthonormal and ``scale (..., 3)``
+    (a node's own scale): ``[diag(1/s) Qᵀ, -diag(1/s) Qᵀ t]``, i.e. the transpose with row ``i`` divided
+    by ``s_i²``. Wrong for any other matrix (a structural fact, not tested here).
+
+    Where some scale is near zero (``|s| ≤ 1e-4·max|s|`` over the batch, which includes every matrix
+    that :func:`affine_inverse` deems singular), or for one matrix, the result is :func:`affine_inverse`'s.
+    """
+    m, s = _f(m), _f(scale)
+    size = np.abs(s)
+    if m.ndim == 2 or size.size == 0 or not float(size.min()) > 1e-4 * float(size.max()):
+        return affine_inverse(m)
+    s = np.broadcast_to(s, m.shape[:-2] + (3,))
+    r = [1.0 / (s[..., i] * s[..., i]) for i in range(3)]
+    e = _components(m, 3, 4)
+    t0, t1, t2 = e[0][3], e[1][3], e[2][3]
+    out = np.empty(m.shape)
+    for i in range(3):  # row i of the inverse: column i of m over s_i²
+        a0, a1, a2 = e[0][i] * r[i], e[1][i] * r[i], e[2][i] * r[i]
+        out[..., i, 0] = a0
+        out[..., i, 1] = a1
+        out[..., i, 2] = a2
+        a0 *= t0
+        a0 += a1 * t1
+        a0 += a2 * t2
+        np.negative(a0, out=out[..., i, 3])
+    out[..., 3, 0] = 0.0
+    out[..., 3, 1] = 0.0
+    out[..., 3, 2] = 0.0
     out[..., 3, 3] = 1.0
     return out
 

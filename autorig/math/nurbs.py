@@ -64,6 +64,7 @@ __all__ = [
     "u_at_arc_length",
     "u_at_fraction",
     "arc_length_at_u",
+    "FramedArcLength",
     "closest_point_on_curve",
     "closest_point_on_surface",
 ]
@@ -901,7 +902,6 @@ def _speed_from_squares(u_const: np.ndarray, kn: _Knots, d_coef: np.ndarray, squ
     sp = _span_polys(kn)
     n_span = len(sp.inv_h)
     q, scale = squares
-    n_q = q.shape[1]
     span = np.clip(np.searchsorted(sp.breaks, u_const, side="right") - 1, 0, n_span - 1)
     order = np.argsort(span, kind="stable")                                     # samples grouped by span
     span, t = span[order], ((u_const - sp.breaks[span]) * sp.inv_h[span])[order]
@@ -909,25 +909,33 @@ def _speed_from_squares(u_const: np.ndarray, kn: _Knots, d_coef: np.ndarray, squ
     grouped = np.empty((len(u_const), d_coef.shape[-1]))
     for s in range(n_span):
         a, b = ends[s], ends[s + 1]
-        if a == b:
-            continue
-        sq = grouped[a:b]
-        np.matmul(t[a:b, None] ** np.arange(n_q), q[s], out=sq)
-        small = sq <= _SQUARE_CANCELLATION * scale[s]
-        if small.any():
-            r, col = np.nonzero(small)
-            coef = d_coef[:, s][:, :, col]                                       # (d, p, m)
-            tr = t[a + r]
-            der = coef[:, -1]
-            for m in range(coef.shape[1] - 2, -1, -1):
-                der = der * tr + coef[:, m]
-            sq[r, col] = np.einsum("ci,ci->i", der, der)
-        np.sqrt(sq, out=sq)
+        if a < b:
+            _speeds_on_span(t[a:b], q[s], scale[s], d_coef[:, s], out=grouped[a:b])
     if np.all(order[1:] > order[:-1]):
         return grouped
     out = np.empty_like(grouped)
     out[order] = grouped
     return out
+
+
+def _speeds_on_span(t: np.ndarray, q: np.ndarray, scale: np.ndarray, coef: np.ndarray,
+                    out: np.ndarray | None = None) -> np.ndarray:
+    """|C'| at local parameters ``t`` (T,) of one span for every column (frame): (T, B).
+
+    From the span's |C'|² polynomial ``q`` (2p-1, B) (one small product with the powers of
+    t) and, where that cancels (|C'|² ≤ :data:`_SQUARE_CANCELLATION` · ``scale`` (B,), near a
+    cusp), from C'\'s own span polynomial ``coef`` (d, p, B) by Horner."""
+    out = np.matmul(t[:, None] ** np.arange(q.shape[0]), q, out=out)
+    small = out <= _SQUARE_CANCELLATION * scale
+    if small.any():
+        r, col = np.nonzero(small)
+        c = coef[:, :, col]                                                      # (d, p, m)
+        tr = t[r]
+        der = c[:, -1]
+        for m in range(c.shape[1] - 2, -1, -1):
+            der = der * tr + c[:, m]
+        out[r, col] = np.einsum("ci,ci->i", der, der)
+    return np.sqrt(out, out=out)
 
 
 def _speed_split(u_const: np.ndarray, kn: _Knots, d_coef: np.ndarray, squares: tuple,
@@ -1217,6 +1225,44 @@ def _differentiate_planes(span_planes: np.ndarray, kn: _Knots) -> np.ndarray:
     return span_planes[:, :, 1:] * factor
 
 
+def _span_squares(q: np.ndarray, scale: np.ndarray, span: np.ndarray, frame: np.ndarray):
+    """The |C'|² polynomials of frames ``frame`` (n,) on their spans ``span`` (n,): coefficients
+    ``[q_m (n,) for m]`` and scale (n,), gathered from ``q`` (S, 2p-1, F), ``scale`` (S, F)
+    (:func:`_square_coefficients`)."""
+    n_q, n_frames = q.shape[1], q.shape[2]
+    base = span * (n_q * n_frames) + frame
+    q_flat = q.reshape(-1)
+    return [q_flat[base + m * n_frames] for m in range(n_q)], scale.reshape(-1)[span * n_frames + frame]
+
+
+def _span_speed(squares, planes: np.ndarray, span: np.ndarray, frame: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """|C'| at local parameters ``t`` (n,) or (k, n) (nodes first: every operation runs along
+    the queries) of frames ``frame`` (n,) on spans ``span`` (n,), from their gathered |C'|²
+    polynomials ``squares`` (:func:`_span_squares`); where those cancel (near a cusp), from
+    C'\'s span polynomials ``planes`` (d, S, p, F) (:func:`_derivative_planes`) by Horner."""
+    coef, sc = squares
+    n_q = len(coef)
+    v = coef[-1] * np.ones(t.shape) if n_q == 1 else coef[-1] * t + coef[-2]
+    for m in range(n_q - 3, -1, -1):
+        v *= t
+        v += coef[m]
+    small = v <= _SQUARE_CANCELLATION * sc
+    if small.any():
+        at = np.nonzero(small)
+        col, tt = at[-1], t[at]
+        d, n_span, p, n_frames = planes.shape
+        base = span[col] * (p * n_frames) + frame[col]
+        flat = planes.reshape(-1)
+        total = 0.0
+        for c in range(d):
+            der = flat[base + (c * n_span * p + p - 1) * n_frames]
+            for m in range(p - 2, -1, -1):
+                der = der * tt + flat[base + (c * n_span * p + m) * n_frames]
+            total = total + der * der
+        v[at] = total
+    return np.sqrt(v, out=v)
+
+
 def _exact_steps_framed(table: ArcLengthTable, k, u0, u1, u, s0, s, steps: int) -> np.ndarray:
     """The exact Newton steps of :func:`u_at_arc_length` for an animated polynomial curve
     whose frames match the queries: the same iteration (3-point Gauss–Legendre of |C'|
@@ -1226,56 +1272,26 @@ def _exact_steps_framed(table: ArcLengthTable, k, u0, u1, u, s0, s, steps: int) 
     except u at the piece's end, which reads the next span as a direct evaluation does."""
     kn = _prepare(table.knots, table.degree)
     sp = _span_polys(kn)
-    n_span, p = len(sp.inv_h), kn.degree
     planes = (table.derivative_planes if table.derivative_planes is not None
               else _derivative_planes(_coordinate_planes(table.cvs), kn))        # (d, S, p, F)
     q, scale = table.square_planes if table.square_planes is not None else _square_coefficients(planes)
-    n_frames, n_q = planes.shape[-1], q.shape[1]
-    flat, q_flat, scale_flat = planes.reshape(-1), q.reshape(-1), scale.reshape(-1)
-    frame = np.arange(n_frames)
+    frame = np.arange(planes.shape[-1])
     piece_span = _span_of(table.u[:-1], sp.breaks)
     span = piece_span[k]                                                         # (F,)
-
-    def squares(sp_idx):
-        """(|C'|² coefficients m (F,) for m, their scale (F,)): the frames' span polynomials."""
-        base = sp_idx * (n_q * n_frames) + frame
-        return [q_flat[base + m * n_frames] for m in range(n_q)], scale_flat[sp_idx * n_frames + frame]
-
-    def speed(sq, sp_idx, t):
-        """|C'| at local parameters t (F,) or (3, F) (nodes first: every operation runs along
-        frames) on the frames' spans ``sp_idx``; ``sq`` = squares(sp_idx)."""
-        coef, sc = sq
-        v = coef[-1] * np.ones(t.shape) if n_q == 1 else coef[-1] * t + coef[-2]
-        for m in range(n_q - 3, -1, -1):
-            v *= t
-            v += coef[m]
-        small = v <= _SQUARE_CANCELLATION * sc
-        if small.any():   # near a cusp: C' by Horner for those entries
-            at = np.nonzero(small)
-            col, tt = at[-1], t[at]
-            base = sp_idx[col] * (p * n_frames) + col
-            total = 0.0
-            for c in range(planes.shape[0]):
-                der = flat[base + (c * n_span * p + p - 1) * n_frames]
-                for m in range(p - 2, -1, -1):
-                    der = der * tt + flat[base + (c * n_span * p + m) * n_frames]
-                total = total + der * der
-            v[at] = total
-        return np.sqrt(v, out=v)
-
-    own = squares(span)
+    own = _span_squares(q, scale, span, frame)
     brk, inv_h = sp.breaks[span], sp.inv_h[span]
     t0 = (u0 - brk) * inv_h                                                      # piece start, local
     for _ in range(steps):
         t = (u - brk) * inv_h
         nodes = t0 + (t - t0) * _GL3_X[:, None]                                  # (3, F)
-        sp_nodes = speed(own, span, nodes)
+        sp_nodes = _span_speed(own, planes, span, frame, nodes)
         u_span = _span_of(u, sp.breaks)
         moved = u_span != span
         if np.any(moved):   # u at a span break: the next span's polynomial, as curve_derivative reads it
-            sp_u = speed(squares(u_span), u_span, (u - sp.breaks[u_span]) * sp.inv_h[u_span])
+            sp_u = _span_speed(_span_squares(q, scale, u_span, frame), planes, u_span, frame,
+                               (u - sp.breaks[u_span]) * sp.inv_h[u_span])
         else:
-            sp_u = speed(own, span, t)
+            sp_u = _span_speed(own, planes, span, frame, t)
         s_u = s0 + (_GL3_W @ sp_nodes) * (u - u0)
         ok = sp_u > 1e-12
         step = (s_u - s) / (sp_u if ok.all() else np.where(ok, sp_u, 1.0))
@@ -1307,6 +1323,199 @@ def arc_length_at_u(table: ArcLengthTable, u) -> np.ndarray:
     t2, t3 = t * t, t * t * t
     return ((2 * t3 - 3 * t2 + 1) * take(tab_s, 0) + (t3 - 2 * t2 + t) * h * take(speed, 0)
             + (-2 * t3 + 3 * t2) * take(tab_s, 1) + (t3 - t2) * h * take(speed, 1))
+
+
+@lru_cache(maxsize=64)
+def _still_spans_table(knot_bytes: bytes, degree: int, moving: bytes, used: bytes, cv_bytes: bytes, cv_shape):
+    """The dense arc-length table of the spans of a curve that do not move (``moving`` (S,)
+    bool, as bytes), from their control points (``used`` (n,) bool, the CVs they read; their
+    values ``cv_bytes``, ``cv_shape`` (k, d)) and the Maya-form knots ``knot_bytes``:
+    parameters, cumulative length over those spans only, |C'| (K,) each, each span's offset
+    in it and its length (S,, zero on moving spans), the piece at or below each of 4·K evenly
+    spaced lengths (a query's bucket: a start at most a few pieces short of its own, a search
+    without bisection) and the buckets per unit length. Read-only arrays (cached)."""
+    kn = _prepare_cached(knot_bytes, degree)
+    sp = _span_polys(kn)
+    still = np.flatnonzero(~np.frombuffer(moving, dtype=bool))
+    cvs = np.zeros((kn.n_cv, cv_shape[1]))
+    cvs[np.frombuffer(used, dtype=bool)] = np.frombuffer(cv_bytes, dtype=np.float64).reshape(cv_shape)
+    n_span = len(sp.inv_h)
+    h = 1.0 / sp.inv_h[still]
+    per_span = max(8, min(256, 4096 // n_span))
+    ends = np.arange(per_span + 1) / per_span
+    nodes = ((np.arange(per_span)[:, None] + _GL_X) / per_span).ravel()
+    # C' on the still spans as the columns of one span polynomial: (d, p, S_still)
+    coef = np.moveaxis(_derivative_planes(_coordinate_planes(cvs), kn)[..., 0][:, still], 1, 2)
+    q, scale = _square_coefficients(coef[:, None])
+    piece = _GL_W @ _speeds_on_span(nodes, q[0], scale[0], coef).reshape(per_span, len(_GL_W), -1)
+    piece *= h / per_span                                                               # (per_span, S_still)
+    cum = np.zeros((per_span + 1, len(still)))
+    np.cumsum(piece, axis=0, out=cum[1:])
+    offset, length = np.zeros(n_span), np.zeros(n_span)
+    length[still] = cum[-1]
+    offset[still] = np.cumsum(cum[-1]) - cum[-1]
+    u_all = (sp.breaks[still] + h * ends[:, None]).T.ravel()
+    s_all = (cum + offset[still]).T.ravel()
+    v_all = _speeds_on_span(ends, q[0], scale[0], coef).T.ravel()
+    total = float(length.sum())
+    n_bucket = 4 * len(s_all)
+    first = np.clip(np.searchsorted(s_all, np.linspace(0.0, total, n_bucket + 1), side="right") - 1,
+                    0, len(s_all) - 2)
+    out = (u_all, s_all, v_all, offset, length, first)
+    for a in out:
+        a.setflags(write=False)
+    return out + (n_bucket / total if total > 0.0 else 0.0,)
+
+
+#: Pieces per span of the per-frame tables of moving spans in :class:`FramedArcLength`
+#: (5-point Gauss–Legendre on each, as the animated :func:`arc_length_table`).
+_FRAMED_PIECES = 4
+
+
+class FramedArcLength:
+    """Arc length of an animated polynomial curve (cvs (F, n, d)), span by span, for one
+    fraction query per frame: what a motionPath in fractionMode asks of its curve.
+
+    - Spans whose control points stay put in every frame (:func:`_moving_spans`) are
+      tabulated once, densely (as a constant curve: up to 256 Gauss–Legendre pieces per
+      span): their lengths are exact to rounding and their inversion table-accurate.
+    - Moving spans get a per-frame table of :data:`_FRAMED_PIECES` pieces per span, from
+      their per-frame |C'|² polynomials (the animated :func:`arc_length_table`'s
+      quadrature); a query landing there is inverted on that table's cubic Hermite and
+      finished by one exact Newton step on the curve (``u_at_fraction(..., exact_steps=1)``).
+    - ``length`` (F,): the total length. Per frame, the queries first find their span from
+      the span lengths (S + 1 running sums), so nothing per frame is built or searched on
+      the spans that do not move.
+    """
+
+    def __init__(self, cvs, knots, degree: int, span_planes=None):
+        cvs = np.asarray(cvs, dtype=np.float64)
+        kn = _prepare(knots, degree)
+        _check_cv_count(cvs.shape[-2], kn)
+        sp = _span_polys(kn)
+        n_span, n_frames = len(sp.inv_h), cvs.shape[0]
+        if span_planes is None:
+            span_planes = span_coefficient_planes(cvs, knots, degree)              # (d, S, p+1, F)
+        moving = _moving_spans(cvs, kn)
+        moving = np.ones(n_span, dtype=bool) if moving is None else moving
+        # C' per span (d, ·, p, ·): the moving spans for every frame, the others from the first
+        h = 1.0 / sp.inv_h
+        factor = np.arange(1, kn.degree + 1)[None, :, None] * sp.inv_h[:, None, None]   # (S, p, 1)
+        mv = np.flatnonzero(moving)
+        self._planes = span_planes[:, mv, 1:] * factor[mv]                               # (d, M, p, F)
+        self._squares = _square_coefficients(self._planes)                               # (M, 2p-1, F), (M, F)
+        self._sp, self._moving, self._frames = sp, moving, n_frames
+        self._slot = np.cumsum(moving) - 1                                               # span → moving index
+        lengths = [None] * n_span
+        self._local_s = self._moving_tables(h[mv])                                       # (M, P+1, F)
+        for j, s_idx in enumerate(mv):
+            lengths[s_idx] = self._local_s[j, -1]
+        self._still = None
+        if not moving.all():
+            # the same still spans in every chunk and evaluation: built once for their CVs
+            used = np.zeros(cvs.shape[-2], dtype=bool)
+            for first in sp.first[~moving]:
+                used[first:first + kn.degree + 1] = True
+            key = np.ascontiguousarray(cvs[0, used])
+            self._still = _still_spans_table(np.ascontiguousarray(knots, dtype=np.float64).tobytes(), kn.degree,
+                                             moving.tobytes(), used.tobytes(), key.tobytes(), key.shape)
+            for s_idx in np.flatnonzero(~moving):
+                lengths[s_idx] = self._still[4][s_idx]
+        starts = np.zeros((n_span + 1, n_frames))
+        for s_idx in range(n_span):                      # running sums over spans (not frames)
+            np.add(starts[s_idx], lengths[s_idx], out=starts[s_idx + 1])
+        self._starts = starts
+        #: total length per frame (F,)
+        self.length = starts[-1]
+
+    def _moving_tables(self, widths):
+        """Per-frame cumulative length at the ``_FRAMED_PIECES`` + 1 piece ends of each moving
+        span (widths (M,) in u): (M, P+1, F), 0 at the span's start. (|C'| at the piece ends,
+        the Hermite slopes, is read for the queried piece only.)"""
+        pieces = _FRAMED_PIECES
+        q, scale = self._squares
+        n_moving = len(widths)
+        nodes = ((np.arange(pieces)[:, None] + _GL_X) / pieces).ravel()
+        local_s = np.empty((n_moving, pieces + 1, self._frames))
+        for j in range(n_moving):                        # over moving spans, not frames
+            at = _speeds_on_span(nodes, q[j], scale[j], self._planes[:, j])
+            piece = _GL_W @ at.reshape(pieces, len(_GL_W), -1)                          # (P, F)
+            piece *= widths[j] / pieces
+            local_s[j, 0] = 0.0
+            for i in range(pieces):
+                np.add(local_s[j, i], piece[i], out=local_s[j, i + 1])
+        return local_s
+
+    def u_at_fraction(self, fraction) -> np.ndarray:
+        """Parameter at ``fraction`` (F,) (one per frame, in 0..1) of each frame's length: (F,)."""
+        n_frames = self._frames
+        target = np.asarray(fraction, dtype=np.float64) * self.length
+        # the span of each query: the last whose start lies below it (a zero-length curve: the first)
+        span = np.count_nonzero(self._starts[1:-1] < target, axis=0)
+        frame = np.arange(n_frames)
+        local = target - self._starts.reshape(-1)[span * n_frames + frame]
+        on_moving = self._moving[span]
+        if on_moving.all():
+            return self._on_moving(frame, span, local)
+        u = np.empty(n_frames)
+        still = np.flatnonzero(~on_moving)
+        u[still] = self._on_still(span[still], local[still])
+        if not on_moving.any():
+            return u
+        mov = np.flatnonzero(on_moving)
+        u[mov] = self._on_moving(mov, span[mov], local[mov])
+        return u
+
+    def _on_still(self, span, local):
+        """Parameters (n,) at arc length ``local`` (n,) from the start of still span ``span``
+        (n,), on the dense table (where the moving spans take no length)."""
+        u_s, s_s, v_s, offset, length, first, per_length = self._still
+        s = offset[span] + np.clip(local, 0.0, length[span])
+        k = first[np.minimum((s * per_length).astype(np.intp), len(first) - 1)]
+        back = (s_s[k] > s) & (k > 0)                    # a bucket rounded up: one piece back
+        k -= back
+        while True:                                      # up to the piece ending past s
+            more = s_s[k + 1] <= s
+            more &= k < len(s_s) - 2
+            if not more.any():
+                break
+            k += more
+        h = u_s[k + 1] - u_s[k]
+        # dense pieces: the chord guess is within ~1e-4 of a piece, Newton squares that
+        return u_s[k] + h * _hermite_guess(s_s[k], s_s[k + 1], v_s[k], v_s[k + 1], h, s, iterations=3)
+
+    def _on_moving(self, frame, span, local):
+        """Parameters (n,) at arc length ``local`` (n,) from the start of moving span ``span``
+        (n,) on frames ``frame`` (n,): the piece on the per-frame table, its cubic Hermite,
+        then one exact Newton step (as :func:`_exact_steps_framed`)."""
+        pieces, n_frames = _FRAMED_PIECES, self._frames
+        sp = self._sp
+        slot = self._slot[span]
+        base = slot * ((pieces + 1) * n_frames) + frame                                 # row 0 of the table
+        s_flat = self._local_s.reshape(-1)
+        local = np.clip(local, 0.0, s_flat[base + pieces * n_frames])
+        piece = np.zeros(len(frame), dtype=np.intp)
+        for i in range(1, pieces):                       # the piece: ends at or below the query
+            piece += s_flat[base + i * n_frames] <= local
+        row = base + piece * n_frames
+        s0, s1 = s_flat[row], s_flat[row + n_frames]
+        own = _span_squares(*self._squares, slot, frame)
+        t0 = piece / pieces
+        v0, v1 = _span_speed(own, self._planes, slot, frame, np.stack([t0, t0 + 1.0 / pieces]))
+        brk, inv_h = sp.breaks[span], sp.inv_h[span]
+        width = 1.0 / (pieces * inv_h)
+        u0 = brk + t0 / inv_h
+        u = u0 + width * _hermite_guess(s0, s1, v0, v1, width, local)
+        # one exact step: u -= (s(u) - s)/|C'(u)|, s(u) by 3-point Gauss–Legendre from the piece start
+        t = (u - brk) * inv_h
+        at = _span_speed(own, self._planes, slot, frame, np.concatenate([t0 + (t - t0) * _GL3_X[:, None], t[None]]))
+        speed = at[-1]
+        s_u = s0 + (_GL3_W @ at[:-1]) * (u - u0)
+        ok = speed > 1e-12
+        step = (s_u - local) / (speed if ok.all() else np.where(ok, speed, 1.0))
+        if not ok.all():
+            step[~ok] = 0.0
+        return np.clip(u - step, u0, u0 + width)
 
 
 # --------------------------------------------------------------------------- closest points
@@ -2333,6 +2542,11 @@ def closest_point_on_surface(cvs, knots_u, knots_v, degree_u: int, degree_v: int
     takes no further step and no bound, in the global search as after a guess; and a Newton
     step below 1e-6 of the domain (converged: the parameter is then off by ~1e-12) is taken
     on the second-order Taylor expansion already at hand instead of a new evaluation.
+
+    A constant ruled surface (polynomial, open, degree 1 with 2 CVs in one direction: the
+    ribbon) takes :mod:`autorig.math.nurbs_closest` first: the closest linear parameter in
+    closed form, 1-D Newton in the other and convexity certificates; only the queries they
+    cannot settle get the search above.
     """
     cvs = np.asarray(cvs, dtype=np.float64)
     q0 = np.asarray(points, dtype=np.float64)
@@ -2341,14 +2555,20 @@ def closest_point_on_surface(cvs, knots_u, knots_v, degree_u: int, degree_v: int
     if weights is not None:
         w0 = np.broadcast_to(weights, cvs.shape[:-1])
         w = w0 if cv.ndim == 3 else np.broadcast_to(w0, lead + w0.shape[-2:]).reshape(cv.shape[:-1])
-    search = _SurfaceQueries(cv, w, q, knots_u, knots_v, int(degree_u), int(degree_v), periodic_u, periodic_v,
-                             samples_per_span, iterations)
-    if guess is None:
-        u, v, pos, dist2, part = search.full_search(np.arange(len(q)))
+    if guess is not None:
+        guess = tuple(np.broadcast_to(np.asarray(g, dtype=np.float64), lead).reshape(-1) for g in guess)
+    from autorig.math import nurbs_closest      # (imports this module)
+    ruled = nurbs_closest.ruled_direction(cv.shape, int(degree_u), int(degree_v), w, periodic_u, periodic_v)
+    if ruled is not None:       # degree 1 with 2 CVs in one direction: a 1-D problem (see nurbs_closest)
+        u, v, pos, dist2, part = nurbs_closest.solve_ruled(cv, q, knots_u, knots_v, int(degree_u), int(degree_v),
+                                                           ruled, samples_per_span, iterations, guess)
     else:
-        u0 = np.broadcast_to(np.asarray(guess[0], dtype=np.float64), lead).reshape(-1)
-        v0 = np.broadcast_to(np.asarray(guess[1], dtype=np.float64), lead).reshape(-1)
-        u, v, pos, dist2, part, _ = search.warm_search(u0, v0)
+        search = _SurfaceQueries(cv, w, q, knots_u, knots_v, int(degree_u), int(degree_v), periodic_u, periodic_v,
+                                 samples_per_span, iterations)
+        if guess is None:
+            u, v, pos, dist2, part = search.full_search(np.arange(len(q)))
+        else:
+            u, v, pos, dist2, part, _ = search.warm_search(*guess)
     out = (u.reshape(lead), v.reshape(lead), pos.reshape(lead + q.shape[-1:]), np.sqrt(dist2).reshape(lead))
     if partials:
         out += (part[0].reshape(lead + q.shape[-1:]), part[1].reshape(lead + q.shape[-1:]))

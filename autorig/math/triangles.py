@@ -112,23 +112,37 @@ def triangle_distance2(table: np.ndarray, tri, q) -> np.ndarray:
     """
     t = table if tri is None else np.take(table, tri, axis=1)         # (19, n), rows contiguous
     x, y, z = _frame_coordinates(t, q)
-    gap = x - np.clip(x, 0.0, t[12])                                   # edge AB: the x axis, C above
-    best = gap * gap + y * y
+    gap = _beyond(x, t[12])                                            # edge AB: the x axis, C above
+    best = gap * gap
+    best += y * y
     outside = -y                                                       # how far beyond each edge
     # Edge AC from A: B lies on its right, so outward is its left.
     along, h = t[13] * x + t[14] * y, t[13] * y - t[14] * x
-    along -= np.clip(along, 0.0, t[15])
-    np.minimum(best, along * along + h * h, out=best)
+    _edge_distance2(best, _beyond(along, t[15], out=along), h)
     np.maximum(outside, h, out=outside)
     # Edge BC from B: A lies on its left, so outward is its right.
-    xb = x - t[12]
-    along, h = t[16] * xb + t[17] * y, t[17] * xb - t[16] * y
-    along -= np.clip(along, 0.0, t[18])
-    np.minimum(best, along * along + h * h, out=best)
+    x -= t[12]
+    along, h = t[16] * x + t[17] * y, t[17] * x - t[16] * y
+    _edge_distance2(best, _beyond(along, t[18], out=along), h)
     np.maximum(outside, h, out=outside)
     best *= outside >= 0.0                                             # inside: the height alone
-    best += z * z
+    z *= z
+    best += z
     return best
+
+
+def _beyond(s: np.ndarray, length, out=None) -> np.ndarray:
+    """``s − clip(s, 0, length)``: how far ``s`` lies beyond the segment [0, length] (≤ 0 before it)."""
+    c = np.maximum(s, 0.0)
+    np.minimum(c, length, out=c)
+    return np.subtract(s, c, out=c if out is None else out)
+
+
+def _edge_distance2(best: np.ndarray, gap: np.ndarray, h: np.ndarray) -> None:
+    """``best = min(best, gap² + h²)`` in place (``gap`` is overwritten)."""
+    gap *= gap
+    gap += h * h
+    np.minimum(best, gap, out=best)
 
 
 def triangle_barycentric(table: np.ndarray, tri, q) -> np.ndarray:
@@ -142,8 +156,26 @@ def triangle_barycentric(table: np.ndarray, tri, q) -> np.ndarray:
     x, y = _frame_coordinates(t, q, height=False)
     ab, acx, acy, ac, bcx, bcy, bc = t[12:19]
     xb = x - ab
-    along_ac, along_bc = acx * x + acy * y, bcx * xb + bcy * y
     h_ac, h_bc = acx * y - acy * x, bcy * xb - bcx * y                # outward distances
+    inside = np.maximum(np.maximum(-y, h_ac), h_bc) < 0.0              # strictly: there ab, acy > 0
+    bary = np.empty((3, len(x)))
+    # The foot of the perpendicular (kept where it is inside: usually most points)
+    w = _fraction(y, acy * ac)                                         # C = (acx, acy)·ac
+    bary[1] = _fraction(x - w * acx * ac, ab)
+    bary[2] = w
+    if not inside.all():
+        edge = np.flatnonzero(~inside)
+        bary[1:, edge] = _edge_barycentric(x[edge], y[edge], xb[edge], h_ac[edge], h_bc[edge], t[12:19, edge])
+    bary[0] = 1.0 - bary[1] - bary[2]
+    return bary
+
+
+def _edge_barycentric(x, y, xb, h_ac, h_bc, flat) -> np.ndarray:
+    """Weights of B and C ``(2, n)`` of the nearest point of the nearest edge (the first of equals:
+    AB, AC, BC) for frame coordinates ``x, y`` (``xb = x − |AB|``, outward distances ``h_ac, h_bc``)
+    and the flat triangles ``flat`` (rows 12 … 18 of the table)."""
+    ab, acx, acy, ac, bcx, bcy, bc = flat
+    along_ac, along_bc = acx * x + acy * y, bcx * xb + bcy * y
     s_ab, s_ac, s_bc = np.clip(x, 0.0, ab), np.clip(along_ac, 0.0, ac), np.clip(along_bc, 0.0, bc)
     d_ab = (x - s_ab) ** 2 + y * y
     d_ac = (along_ac - s_ac) ** 2 + h_ac * h_ac
@@ -151,16 +183,8 @@ def triangle_barycentric(table: np.ndarray, tri, q) -> np.ndarray:
     t_ab, t_ac, t_bc = _fraction(s_ab, ab), _fraction(s_ac, ac), _fraction(s_bc, bc)
     on_ac = d_ac < d_ab
     on_bc = d_bc < np.minimum(d_ab, d_ac)
-    bary = np.empty((3, len(x)))
-    bary[1] = np.where(on_bc, 1.0 - t_bc, np.where(on_ac, 0.0, t_ab))
-    bary[2] = np.where(on_bc, t_bc, np.where(on_ac, t_ac, 0.0))
-    inside = np.maximum(np.maximum(-y, h_ac), h_bc) < 0.0              # strictly: there ab, acy > 0
-    if inside.any():
-        w = _fraction(y, acy * ac)                                     # C = (acx, acy)·ac
-        np.copyto(bary[1], _fraction(x - w * acx * ac, ab), where=inside)
-        np.copyto(bary[2], w, where=inside)
-    bary[0] = 1.0 - bary[1] - bary[2]
-    return bary
+    return np.array([np.where(on_bc, 1.0 - t_bc, np.where(on_ac, 0.0, t_ab)),
+                     np.where(on_bc, t_bc, np.where(on_ac, t_ac, 0.0))])
 
 
 def _fraction(s: np.ndarray, n: np.ndarray) -> np.ndarray:

@@ -29,23 +29,24 @@ from typing import Callable
 
 import numpy as np
 
-from autorig.anim.reduce import VERTEX_TOLERANCE_FACTOR, collapse_constant, depth, reduce_keys, reduce_pose_components
+from autorig.anim.reduce import (CONSTANT_EPS, VERTEX_TOLERANCE_FACTOR, KeptTracks, depth, reduce_keys,
+                                 reduce_pose_components, track_deviations)
 from autorig.errors import BakeError, Location
 from autorig.math import decompose, inverse3, quat_from_matrix
 from autorig.shadow.skeleton import rotation_components
 
 #: Frames per graph evaluation, at most (:func:`chunk_frames` splits a clip evenly). Each evaluation
-#: costs ~45 ms of per-node Python work whatever its length, so fewer is faster (the 10,000-frame walk:
-#: 3 evaluations at 4,096, 2 at 6,144), while the graph holds ~12 kB per frame while it runs (74 MB
-#: at 6,144) and its joint worlds (8.4 kB per frame) stay alive while the chunk's blocks are baked.
-#: 6,144 keeps the 100,000-frame bake at ~250 MB peak (tracemalloc; 8,192: ~270 MB) with the kept
-#: keys (~80 MB there) and the clip's curves (~70 MB) counted.
-BAKE_CHUNK = 6144
+#: costs tens of ms of per-node Python work whatever its length, so fewer is faster: 10,240 bakes the
+#: 10,000-frame walk in one evaluation, which also gives the root heading (no pass of its own). The
+#: graph holds ~12 kB per frame while it runs and its joint worlds (8.4 kB per frame) stay alive
+#: while the chunk's blocks are baked: peak (tracemalloc) ~130 MB at 10,000 frames, ~220 MB at
+#: 100,000 with the kept keys (~80 MB there) and the clip's curves counted (6,144: 88 and 204 MB).
+BAKE_CHUNK = 10240
 #: Frames per block: the unit in which a chunk's locals are solved and their keys reduced (a block's
 #: first and last frames are keys, which is all it changes in the output). A block's working set is
 #: ~45 kB per frame (components, locals, the reduction's tracks and world check); the time per frame is
 #: the same from 1,024 to 4,096 frames (numpy's per-call cost is amortised by then, and bigger blocks
-#: leave the cache), so the smallest of those: 1,024 (10,000 frames: 95 MB peak; 2,048: 141 MB).
+#: leave the cache), so the smallest of those: 1,024 (10,000 frames in chunks of 6,144: 95 MB peak; 2,048: 141 MB).
 BAKE_BLOCK = 1024
 #: Share of the vertex tolerance (:data:`~autorig.anim.reduce.VERTEX_TOLERANCE_FACTOR` × the bake
 #: tolerance, 1 mm by default) that shear dropped from a local may cost at the joint's skin extent;
@@ -183,7 +184,8 @@ def heading_window_frames(shadow, clip) -> float:
     return float(shadow.root_window) * clip.fps
 
 
-def root_heading_track(rig, shadow, clip, *, chunk: int = BAKE_CHUNK, sampler=None) -> np.ndarray | None:
+def root_heading_track(rig, shadow, clip, *, chunk: int = BAKE_CHUNK, sampler=None,
+                       hips_world: np.ndarray | None = None) -> np.ndarray | None:
     """(N,) the root motion joint's heading in radians at every frame of ``clip``, or None where it
     simply follows the hips frame by frame (``root_motion_heading: hips``, or no root motion).
 
@@ -191,13 +193,18 @@ def root_heading_track(rig, shadow, clip, *, chunk: int = BAKE_CHUNK, sampler=No
     alone is evaluated over the clip, chunk by chunk, from only the channels it depends on (a
     small part of the graph), and its heading smoothed in one pass (:func:`smooth_heading`).
     ``none``: zeros. ``sampler``: the clip's ``autorig.anim.clip.ClipSampler`` if the caller has
-    one (its curves are reused, not rebuilt).
+    one (its curves are reused, not rebuilt). ``hips_world``: the hips' world over the whole clip,
+    ``(N, 4, 4)`` or a constant ``(4, 4)``, if the caller has evaluated it (nothing is evaluated).
     """
     if shadow.root_motion is None or shadow.hips is None or shadow.root_heading == "hips":
         return None
     frames_all = clip.frame_numbers()
     if shadow.root_heading == "none":
         return np.zeros(len(frames_all))
+    rest = rig.rest.world[shadow.hips]
+    if hips_world is not None:
+        heading = hips_heading(np.broadcast_to(hips_world, frames_all.shape + (4, 4)), rest)
+        return smooth_heading(heading, heading_window_frames(shadow, clip), clip.loop)
     from autorig.anim.clip import ClipSampler
 
     hips = rig.deform_joints[shadow.hips]
@@ -209,7 +216,6 @@ def root_heading_track(rig, shadow, clip, *, chunk: int = BAKE_CHUNK, sampler=No
     else:
         sample = sampler.restricted(lambda plug: plug.split(".", 1)[0] in upstream)
     plug = f"{hips}.worldMatrix"
-    rest = rig.rest.world[shadow.hips]
     heading = np.empty(len(frames_all))
     for start in range(0, len(frames_all), chunk):
         frames = frames_all[start:start + chunk]
@@ -338,12 +344,14 @@ def _block_locals(w: np.ndarray, parents: np.ndarray, t: np.ndarray, q: np.ndarr
     # a degenerate world's decomposition does not turn with its parent: those take the long way
     regular = (sc[0].min(axis=-1) > _EPS) & (sc[1].min(axis=-1) > _EPS)
     plain = (parents >= 0) & rigid[np.maximum(parents, 0)] & regular
-    fast = np.flatnonzero(plain)
-    if len(fast):
+    fast = _selection(plain)
+    if fast is not None:
         up = parents[fast]
         parent = rotation[:, :, up]
-        q[:, fast] = _quat_from_components(_transpose_times(parent, rotation[:, :, fast]))
-        t[:, fast] = _transpose_times(parent, (w[:, 3, fast] - w[:, 3, up])[:, None])[:, 0]
+        # written straight into the outputs where the joints are one run (a view), else scattered
+        _scatter(q, fast, _quat_from_components(_transpose_times(parent, rotation[:, :, fast]), out=_into(q, fast)))
+        offset = np.subtract(w[:, 3, fast], w[:, 3, up])[:, None]
+        _scatter(t, fast, _transpose_times(parent, offset, out=_into(t, fast, None))[:, 0])
     slow = np.flatnonzero(~plain)  # roots (their local is their world) and joints below other parents
     if len(slow):
         loc = _times(_parent_inverse(w, parents[slow]), w[:, :, slow])
@@ -351,15 +359,44 @@ def _block_locals(w: np.ndarray, parents: np.ndarray, t: np.ndarray, q: np.ndarr
         t[:, slow] = loc[:, 3]
 
 
-def _transpose_times(r: np.ndarray, m: np.ndarray) -> np.ndarray:
-    """Components ``(3, k, ...)`` of ``Rᵀ @ M`` for components ``r (3, 3, ...)`` and ``m (3, k, ...)``."""
-    out = np.empty((3, m.shape[1]) + np.broadcast_shapes(r.shape[2:], m.shape[2:]))
+def _selection(mask: np.ndarray):
+    """The joints ``mask (S,)`` selects: a slice when they are one run (views, no copies), else
+    their indices; None when there are none."""
+    at = np.flatnonzero(mask)
+    if not len(at):
+        return None
+    if at[-1] - at[0] == len(at) - 1:
+        return slice(int(at[0]), int(at[-1]) + 1)
+    return at
+
+
+def _into(x: np.ndarray, joints, *extra):
+    """Where to compute the joints' part of ``x (C, S, B)`` in place: the view ``x[:, joints]`` for a
+    slice (``extra`` axes inserted after the first, as ``None``), else None (a new array)."""
+    if isinstance(joints, slice):
+        return x[(slice(None),) + extra + (joints,)]
+    return None
+
+
+def _scatter(x: np.ndarray, joints, part: np.ndarray) -> None:
+    """``x[:, joints] = part`` unless ``part`` is already that view (computed in place)."""
+    if not isinstance(joints, slice):
+        x[:, joints] = part
+
+
+def _transpose_times(r: np.ndarray, m: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+    """Components ``(3, k, ...)`` of ``Rᵀ @ M`` for components ``r (3, 3, ...)`` and ``m (3, k, ...)``
+    (into ``out`` if given)."""
+    shape = (3, m.shape[1]) + np.broadcast_shapes(r.shape[2:], m.shape[2:])
+    if out is None:
+        out = np.empty(shape)
+    tmp = np.empty(shape[2:])
     for i in range(3):
         r0, r1, r2 = r[0, i], r[1, i], r[2, i]
         for j in range(m.shape[1]):
             x = np.multiply(r0, m[0, j], out=out[i, j])
-            x += r1 * m[1, j]
-            x += r2 * m[2, j]
+            x += np.multiply(r1, m[1, j], out=tmp)
+            x += np.multiply(r2, m[2, j], out=tmp)
     return out
 
 
@@ -560,15 +597,15 @@ def _gram_schmidt_components(m: np.ndarray):
     return r, scale, shear
 
 
-def _quat_from_components(r: np.ndarray) -> np.ndarray:
-    """(4, ...) xyzw quaternions of rotations given as components ``r (3, 3, ...)``.
+def _quat_from_components(r: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+    """(4, ...) xyzw quaternions of rotations given as components ``r (3, 3, ...)`` (into ``out`` if given).
 
     Shepperd's method as :func:`autorig.math.quat_from_matrix`: entries where ``w`` is the largest
     component (a turn under 120°, the common case for a local) take the ``w`` branch directly; the
     others go through the library function.
     """
     m00, m11, m22 = r[0, 0], r[1, 1], r[2, 2]
-    q = np.empty((4,) + m00.shape)
+    q = np.empty((4,) + m00.shape) if out is None else out
     tw = np.add(m00 + m11, m22 + 1.0, out=q[3])
     np.subtract(r[2, 1], r[1, 2], out=q[0])
     np.subtract(r[0, 2], r[2, 0], out=q[1])
@@ -594,9 +631,13 @@ def make_continuous(q: np.ndarray, before: np.ndarray | None = None) -> None:
         dots[:, 0] = 0.0
     else:
         dots[:, 0] = np.einsum("cs,cs->s", q[:, :, 0], before)
-    flip = np.logical_xor.accumulate(dots < 0.0, axis=1)  # an odd number of sign changes so far
-    if flip.any():
-        np.negative(q, out=q, where=flip)
+    turns = dots < 0.0
+    rows = np.flatnonzero(turns.any(axis=1))  # the joints whose sign changes (few: most stay in one branch)
+    if rows.size:
+        flip = np.logical_xor.accumulate(turns[rows], axis=1)  # an odd number of sign changes so far
+        part = q[:, rows]
+        np.negative(part, out=part, where=flip)
+        q[:, rows] = part
 
 
 #: What the refusals of a joint that would need shear tell the user to do.
@@ -610,18 +651,18 @@ def check_shear_error(miss: np.ndarray, budget: float, names, first_frame: int, 
     """Refuse a bake whose dropped shear moves a joint's skinned vertices by more than ``budget``
     metres; ``miss (F, S)`` from :func:`engine_locals`. Returns the largest miss (metres) and
     where it is (frame index, joint)."""
-    bad = miss > budget
-    if bad.any():
-        frame, joint = np.argwhere(bad)[0]
+    if miss.size == 0:
+        return 0.0, 0, 0
+    worst = np.unravel_index(int(np.argmax(miss)), miss.shape)  # one pass when nothing is over
+    if miss[worst] > budget:
+        frame, joint = np.argwhere(miss > budget)[0]  # the first frame over, for the message
         raise BakeError(
             f"clip {clip!r}, frame {first_frame + int(frame)}: shadow joint {names[joint]!r} needs a shear, which "
             f"glTF cannot store (a parent with non-uniform scale and a rotated child); without it the vertices it "
             f"skins ({extent[joint] * 1000:.0f} mm from it) move by {miss[frame, joint] * 1000:.3g} mm, over the "
             f"{budget * 1000:.3g} mm allowed (the bake's vertex tolerance shares it with key reduction)",
             location=Location(path=names[joint]), hint=SHEAR_FIX)
-    if miss.size == 0:
-        return 0.0, 0, 0
-    frame, joint = np.unravel_index(int(np.argmax(miss)), miss.shape)
+    frame, joint = worst
     return float(miss[frame, joint]), int(frame), int(joint)
 
 
@@ -646,20 +687,26 @@ def bake_clip(rig, shadow, clip, tolerance: float, *, extent: np.ndarray | None 
     shape_plugs = list(rig.shapes.values())
     keys = _KeptKeys(shadow.count)
     last_quat = None
-    heading = root_heading_track(rig, shadow, clip, chunk=chunk, sampler=sample)  # the whole clip's, first
     # at least MIN_EXTENT: a joint that skins nothing may still carry things in the engine (a socket)
     shear_extent = fallback_extent(shadow) if extent is None else np.maximum(extent, MIN_EXTENT)
     vertex_tolerance = VERTEX_TOLERANCE_FACTOR * tolerance
     shear_budget = max(SHEAR_SHARE * vertex_tolerance, SHEAR_FLOOR)
     max_shear, shear_at = 0.0, None
     block = max(1, min(BAKE_BLOCK, chunk))
-    chunk = chunk_frames(total, chunk, block)
+    # the whole clip's heading, first: over several chunks by its own pass over the hips; a clip of
+    # one chunk takes it from that chunk's evaluation
+    evaluation = chunk_frames(total, chunk, block)
+    whole = evaluation >= total
+    heading = None if whole else root_heading_track(rig, shadow, clip, chunk=chunk, sampler=sample)
+    chunk = evaluation
     for start in range(0, total, chunk):
         frames = frames_all[start:start + chunk]
         inputs = sample(frames)
         inputs["time1.outTime"] = frames
         out = rig.graph.evaluate(plugs + shape_plugs, inputs)
         joint_world = [out[p] for p in plugs]
+        if whole and shadow.hips is not None:
+            heading = root_heading_track(rig, shadow, clip, hips_world=joint_world[shadow.hips])
         shape_weights = [np.broadcast_to(out[p], frames.shape) for p in shape_plugs]
         del out, inputs
         for first in range(0, len(frames), block):  # the chunk's blocks: local TRS, then their keys
@@ -703,14 +750,12 @@ def chunk_frames(total: int, chunk: int, block: int) -> int:
 
 
 class _KeptKeys:
-    """The keys a bake keeps, block by block: per shadow joint, lists of (frame numbers (K,),
-    values (K, C)) pieces of its translation, rotation and scale tracks; the blend shape weights;
-    the key counts and the largest world error."""
+    """The keys a bake keeps, block by block: per kind (translation, rotation, scale), each block's
+    :class:`~autorig.anim.reduce.KeptTracks` of every joint (with frame numbers); the blend shape
+    weights; the key counts and the largest world error."""
 
     def __init__(self, joints: int):
-        self.translation = [[] for _ in range(joints)]
-        self.rotation = [[] for _ in range(joints)]
-        self.scale = [[] for _ in range(joints)]
+        self.translation, self.rotation, self.scale = [], [], []
         self.morph_frames, self.morph_values = [], []
         self.max_error, self.full, self.kept = 0.0, 0, 0
 
@@ -719,10 +764,31 @@ class _KeptKeys:
         self.max_error = max(self.max_error, reduced.max_world_error)
         self.full += reduced.keys_before
         self.kept += reduced.keys_after
-        for stores, tracks in ((self.translation, reduced.translation), (self.rotation, reduced.rotation),
-                               (self.scale, reduced.scale)):
-            for store, track in zip(stores, tracks):
-                store.append((frames[track.frames], track.values))
+        for store, kept in zip((self.translation, self.rotation, self.scale), reduced.kept):
+            store.append(KeptTracks(frames[kept.frames], kept.values, kept.counts))
+
+    @staticmethod
+    def merge(store: list, rotation: bool = False) -> list[Track]:
+        """One :class:`Track` per joint from the blocks' keys of one kind, joint after joint in one
+        pair of arrays; each block is released once placed (the list emptied), so the blocks and
+        the merged tracks are not all held at once. A constant track keeps one key."""
+        counts = np.stack([kept.counts for kept in store])  # (blocks, S)
+        per_joint = counts.sum(axis=0)
+        # block b's keys of joint j go after the joint's keys of the blocks before it
+        start = (np.cumsum(per_joint) - per_joint) + (np.cumsum(counts, axis=0) - counts)
+        frames, values = np.empty(int(per_joint.sum())), np.empty((int(per_joint.sum()), store[0].values.shape[1]))
+        for b in range(len(store)):
+            kept, store[b] = store[b], None
+            read = 0
+            for n, at in zip(kept.counts.tolist(), start[b].tolist()):  # one run per joint
+                frames[at:at + n] = kept.frames[read:read + n]
+                values[at:at + n] = kept.values[read:read + n]
+                read += n
+        store.clear()
+        constant = track_deviations(values, per_joint, rotation) <= CONSTANT_EPS
+        ends = np.cumsum(per_joint).tolist()
+        return [Track(frames[a:a + 1], values[a:a + 1]) if still else Track(frames[a:b], values[a:b])
+                for a, b, still in zip([0] + ends[:-1], ends, constant.tolist())]
 
     def add_morph(self, frames: np.ndarray, weights: np.ndarray, tolerance: float) -> None:
         """One block's blend shape weights ``(B, M)``, reduced to 1e-4 (none dropped at tolerance 0)."""
@@ -732,18 +798,6 @@ class _KeptKeys:
             mask = np.ones(len(frames), bool)
         self.morph_frames.append(frames[mask])
         self.morph_values.append(weights[mask])
-
-    @staticmethod
-    def merge(stores: list[list], rotation: bool = False) -> list[Track]:
-        """One :class:`Track` per joint from its pieces (each list emptied once merged, so the pieces
-        and the merged track are not all held at once); a constant track keeps one key."""
-        merged = []
-        for parts in stores:
-            frames = np.concatenate([p[0] for p in parts])
-            values = np.concatenate([p[1] for p in parts])
-            parts.clear()
-            merged.append(Track(*collapse_constant(frames, values, rotation)))
-        return merged
 
     def merged_morph(self) -> Track | None:
         if not self.morph_frames:

@@ -490,8 +490,8 @@ def test_motion_paths_and_curve_info_on_one_animated_curve_share_its_table(monke
     g.connect("crv.worldSpace", "ci.inputCurve")
     plugs = [f"mp{i}.allCoordinates" for i in range(3)] + ["ci.arcLength"]
     calls = []
-    real = nb.arc_length_table
-    monkeypatch.setattr(nb, "arc_length_table", lambda *a, **k: calls.append(1) or real(*a, **k))
+    real = nb.FramedArcLength                   # the animated curve's span-by-span table
+    monkeypatch.setattr(nb, "FramedArcLength", lambda *a, **k: calls.append(1) or real(*a, **k))
     out = g.evaluate(plugs, {"crv.controlPoints[5]": moving}, chunk_size=100)
     assert len(calls) == 3                                              # one table per chunk
     for i in range(3):

@@ -361,6 +361,62 @@ def test_framed_solve_matches_the_general_chord_search():
     np.testing.assert_allclose(P, ref, atol=1e-7)
 
 
+@pytest.mark.parametrize("bone", [1.3, 2.2])
+def test_framed_solve_matches_the_general_chord_search_past_the_end(bone):
+    # curves from 5 to 11 units long under a 9-unit chain of long bones: on some frames the
+    # chain ends inside the curve, on others its last joints run on along the end tangent, so
+    # the bones crossing spans move on to the next span and to the straight extension (a
+    # quadratic chord, solved in closed form) in the same step
+    from autorig.graph.nodes.ik_spline import spline_joint_positions
+
+    rng = np.random.default_rng(43)
+    F, n_joints = 200, int(round(9.0 / bone)) + 1
+    length = rng.uniform(5.0, 11.0, F)
+    base = np.linspace(0, 1, 6)[None, :, None] * np.stack([length, np.zeros(F), np.zeros(F)], -1)[:, None, :]
+    cvs = base + rng.normal(size=(F, 6, 3)) * 0.4
+    cvs[:, 0] = 0.0
+    data = NurbsCurveData.uniform(cvs, degree=3)
+    P = _framed_joint_points(data, n_joints, bone)
+    np.testing.assert_allclose(np.linalg.norm(np.diff(P, axis=1), axis=-1), bone, atol=1e-9)
+    ref, u = spline_joint_positions(data, np.full(n_joints - 1, bone))
+    past = u[:, -1] > data.domain[1]
+    assert past.any() and not past.all()
+    np.testing.assert_allclose(P, ref, atol=1e-7)
+
+
+def test_advanced_twist_without_an_up_keeps_the_transported_frames_as_the_general_path():
+    # vector up along the chain's (straight, +X) bones on some frames: no up ⟂ the bone
+    # there, so those joints keep the transported frame (computed only for them); the
+    # component path against the general batched one (animated rest data, same values)
+    F, n = 12, 5
+    rng = np.random.default_rng(44)
+    cvs = np.tile(np.stack([np.linspace(0, 8, 6), np.zeros(6), np.zeros(6)], -1), (F, 1, 1))
+    cvs[1::2, 1:, 1:] += rng.normal(size=(F // 2, 5, 2)) * 0.3           # odd frames bend
+    up = np.where(np.arange(F)[:, None] % 3 == 0, [1.0, 0.0, 0.0], [0.0, 0.2, 1.0])
+
+    def solve(animated_rest, axis):
+        g = Graph()
+        g.create_node("ikHandle", "k")
+        g.set_attr("k.solver", "ikSplineSolver")
+        for i in range(n):
+            t = (0.0, 0.0, 0.0) if i == 0 else (1.5, 0.0, 0.0)
+            g.set_attr(f"k.joint[{i}].jointTranslate", np.tile(t, (F, 1)) if animated_rest else t)
+            g.set_attr(f"k.joint[{i}].jointOrient", (0.0, 0.0, 7.0 * i))
+        g.set_attr("k.inCurve", NurbsCurveData.uniform(cvs, 3))
+        g.set_attr("k.dTwistControlEnable", True)
+        g.set_attr("k.dWorldUpType", "vector")
+        g.set_attr("k.dWorldUpVector", up)
+        g.set_attr("k.dWorldUpAxis", axis)
+        plugs = [f"k.outRotate[{i}]" for i in range(n - 1)]
+        out = g.evaluate(plugs)
+        return np.stack([np.asarray(out[p]) for p in plugs], 1)
+
+    for axis in ("positiveZ", "closestY"):
+        fast = solve(False, axis)
+        assert np.all(np.isfinite(fast))
+        np.testing.assert_allclose(fast, solve(True, axis), atol=1e-7)   # degrees
+
+
 def test_advanced_twist_end_up_along_the_bones_keeps_the_start_up():
     # vectorStartEnd with the end up along the (straight) chain: it has no part ⟂ the bones,
     # so there is nothing to turn toward and every joint keeps the start up (+Y)

@@ -385,8 +385,8 @@ def _rigid_outputs(g, node):
 @pytest.mark.parametrize("scaled, rigid", [
     (None, {"a", "b", "c1", "c2"}),
     ("world_grp", set()),            # a scaled, sheared root: nothing below it is proven rigid
-    ("a", set()),                    # b compensates a's scale (ssc), but only a numeric test could tell
-    ("b", {"a"}),
+    ("a", {"b", "c1", "c2"}),        # b's inverseScale (ssc) is a's own scale: it cancels, b is rigid again
+    ("b", {"a", "c1", "c2"}),
     ("c1", {"a", "b", "c2"}),
 ])
 def test_rigidity_is_proven_from_structure(scaled, rigid):

@@ -809,3 +809,77 @@ def test_arc_length_table_across_a_derivative_jump_vs_dense_polyline(frames):
         ref = run[np.searchsorted(dense_u, table.u)]
         got = table.s if f is None else table.s[f]
         np.testing.assert_allclose(got, ref, rtol=0, atol=1e-7 * ref[-1])
+
+
+# ---------------------------------------------------------------- span-by-span arc length (animated curves)
+
+def dense_arc_length(cvs, knots, degree, u, pieces=4000):
+    """∫ |C'| from the domain start to each u (...,) of constant ``cvs``: 5-point
+    Gauss–Legendre on ``pieces`` equal pieces of [lo, u], |C'| from the basis derivatives
+    (independent of the per-span polynomials under test)."""
+    lo, _ = nb.knot_domain(knots, degree)
+    x, w = np.polynomial.legendre.leggauss(5)
+    u = np.asarray(u, float)
+    t = ((np.arange(pieces)[:, None] + 0.5 * (x + 1.0)) / pieces).ravel()        # (pieces·5,)
+    nodes = lo + (u[..., None] - lo) * t
+    speed = np.linalg.norm(nb.curve_derivative(cvs, knots, degree, nodes), axis=-1)
+    return speed @ np.tile(w, pieces) / (2.0 * pieces) * (u - lo)
+
+
+@pytest.mark.parametrize("degree, still", [(3, [0, 1, 2, 3, 4, 5]), (3, [0, 1, 2, 3]), (3, []), (2, [3, 4, 5, 6]),
+                                           (1, [0, 1, 2]), (3, list(range(7)))])
+def test_framed_arc_length_matches_dense_quadrature(degree, still):
+    """FramedArcLength's total length and fraction inversion against a dense quadrature
+    of |C'| frame by frame: on still spans (dense table) to ~1e-11 of the length, with
+    moving ones (4-piece table, one exact Newton step) no worse than the per-frame table
+    path (u_at_fraction(arc_length_table(…, 4), …, exact_steps=1), the previous method)."""
+    rng = np.random.default_rng(40 + degree + len(still))
+    F, n = 24, 7
+    cvs, kn = _animated_curves(rng, F, n, degree, scale=0.5)
+    cvs[:, still] = cvs[0, still]
+    f = np.concatenate([[0.0, 1.0], rng.uniform(0, 1, F - 2)])
+    framed = nb.FramedArcLength(cvs, kn, degree)
+    u = framed.u_at_fraction(f)
+    table = nb.arc_length_table(cvs, kn, degree, 4)               # the per-frame table path
+    table_u = nb.u_at_fraction(table, f, exact_steps=1)
+    lo, hi = nb.knot_domain(kn, degree)
+    L = np.array([dense_arc_length(cvs[k], kn, degree, hi) for k in range(F)])
+    # worst cases over the frames: the table's, or better
+    assert np.max(np.abs(framed.length - L) / L) <= np.max(np.abs(table.length - L) / L) * 1.01 + 1e-12
+    err = np.array([dense_arc_length(cvs[k], kn, degree, u[k]) for k in range(F)]) / L - f
+    table_err = np.array([dense_arc_length(cvs[k], kn, degree, table_u[k]) for k in range(F)]) / L - f
+    assert np.max(np.abs(err)) <= np.max(np.abs(table_err)) * 1.01 + 1e-11
+    assert np.max(np.abs(err)) < (1e-11 if len(still) == n else 1e-4)
+    np.testing.assert_allclose(u[:2], [lo, hi], atol=1e-9)
+    if len(still) == n - 1:            # the last CV moves: the spans without it read the dense table
+        on_still = u < nb.span_breaks(kn, degree)[-2]
+        assert on_still.any()
+        # there, the arc length to u is the fraction of the (moving span's quadrature) length exactly
+        s = np.array([dense_arc_length(cvs[k], kn, degree, u[k]) for k in range(F)])
+        assert np.max(np.abs(s - f * framed.length)[on_still] / L[on_still]) < 1e-11
+
+
+def test_framed_arc_length_still_spans_follow_their_control_points():
+    """The still spans' table is shared between curves with the same still control points
+    (every chunk of an evaluation): curves whose still points differ get their own."""
+    rng = np.random.default_rng(50)
+    F, n = 16, 6
+    cvs, kn = _animated_curves(rng, F, n, 3, scale=0.1)
+    cvs[:, :4] = cvs[0, :4]                                  # span 0 reads CVs 0..3: still
+    other = cvs.copy()
+    other[:, 1] += [0.0, 2.0, 0.0]                           # the same spans move; span 0 differs
+    f = rng.uniform(0, 1, F)
+    for c in (cvs, other, cvs):
+        got = nb.FramedArcLength(c, kn, 3)
+        L = np.array([dense_arc_length(c[k], kn, 3, 3.0) for k in range(F)])
+        np.testing.assert_allclose(got.length, L, rtol=1e-9)
+        s = np.array([dense_arc_length(c[k], kn, 3, got.u_at_fraction(f)[k]) for k in range(F)])
+        np.testing.assert_allclose(s / L, f, atol=1e-7)
+
+
+def test_framed_arc_length_of_a_point_is_finite():
+    cvs = np.zeros((5, 4, 3))
+    cvs[:, :] = [1.0, 2.0, 3.0]
+    framed = nb.FramedArcLength(cvs, nb.uniform_maya_knots(4, 3), 3)
+    u = framed.u_at_fraction(np.linspace(0, 1, 5))
+    assert np.all(np.isfinite(u)) and np.all(framed.length < 1e-12)

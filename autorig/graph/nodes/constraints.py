@@ -68,7 +68,9 @@ import numpy as np
 
 from autorig.graph.node import Attr, NodeType, register_node
 from autorig.math.components import (
+    affine_components,
     components_apply,
+    components_cross,
     components_matmul,
     components_orthonormal_product,
     components_orthonormalize,
@@ -87,6 +89,7 @@ from autorig.math.components import (
     linear_combination,
     matrix_components,
     matrix_from_components,
+    orthonormal_components,
     quat_pack,
     quat_split,
     quat_to_components,
@@ -620,7 +623,9 @@ def _aim_rotation_comp(aim, up, aim_vector=(1.0, 0.0, 0.0), up_vector=(0.0, 1.0,
         u = np.where(good[..., None], u, np.where(held_ok, held, least_parallel_axis(a)))
     elif carry is not None and u.ndim > 1:
         carry["up"] = normalize(cross(normalize(side[-1]), a[-1]))
-    world = matrix_components(frame_from_axes(a, u))
+    frame = frame_from_axes(a, u)
+    # each entry is read several times downstream: contiguous copies for animated frames
+    world = contiguous_components(frame) if frame.ndim > 2 else matrix_components(frame)
     if _is_identity(local):  # the default axes: aimVector X, upVector Y
         return world
     return components_matmul(world, components_transpose(matrix_components(local)))
@@ -717,23 +722,6 @@ def _constraint_attrs(rotation: bool = True, translation: bool = True):
     return attrs
 
 
-def _targets(inp, names: tuple[str, ...]):
-    """Stack the existing target elements: ``{child: (..., n, *base)}`` and weights ``(..., n)``.
-
-    Returns None when there is no target.
-    """
-    elems = inp.multi("target")
-    if not elems:
-        return None
-    out = {}
-    for name in names + ("targetWeight",):
-        vals = [_f(e[name]) for _, e in elems]
-        core = 2 if name == "targetParentMatrix" else (0 if name in ("targetWeight", "targetRotateOrder") else 1)
-        lead = _frames_of(*((v, core) for v in vals))
-        out[name] = np.stack([np.broadcast_to(v, lead + v.shape[v.ndim - core:]) for v in vals], axis=len(lead))
-    return out
-
-
 def _stack_last(values, core: int):
     """Stack arrays with ``core`` trailing dims along a new axis before them, broadcasting frames."""
     lead = _frames_of(*((v, core) for v in values))
@@ -760,7 +748,7 @@ def _element_world_quat(e):
     q = _element_local_quat(e)
     pm = _f(e["targetParentMatrix"])
     if not _is_identity(pm):
-        qp = components_to_cquat(components_orthonormalize(matrix_components(pm)))
+        qp = components_to_cquat(orthonormal_components(pm))
         q = qp if q is None else cquat_multiply(qp, q)
     return (0.0, 0.0, 0.0, 1.0) if q is None else q
 
@@ -776,7 +764,7 @@ def _element_world_rotation(e):
     pm = _f(e["targetParentMatrix"])
     if _is_identity(pm):
         return _IDENTITY_C if local is None else local
-    p = components_orthonormalize(matrix_components(pm))
+    p = orthonormal_components(pm)
     return p if local is None else components_matmul(p, local)
 
 
@@ -1033,7 +1021,10 @@ def _parent_candidate(e, quat: bool = False):
     # local origin of the offset point: M·(off − RP) + T + RT + RP
     off = _f(e["targetOffsetTranslate"])
     rp = _f(e["targetRotatePivot"])
-    shift = _f(e["targetTranslate"]) + _f(e["targetRotateTranslate"]) + rp
+    shift = _f(e["targetTranslate"])
+    for extra in (e["targetRotateTranslate"], rp):
+        if not _is_zero(extra):
+            shift = shift + _f(extra)
     arm = off - rp
     if rot is None:
         t_local = vector_components(shift + arm)
@@ -1041,8 +1032,8 @@ def _parent_candidate(e, quat: bool = False):
         t_local = tuple(a + b for a, b in zip(components_apply(rot, vector_components(arm)), vector_components(shift)))
     pm = _f(e["targetParentMatrix"])
     if not _is_identity(pm):
-        a = contiguous_components(pm) if pm.ndim > 2 else matrix_components(pm)   # each entry is read three times below
-        t_local = tuple(x + pm[..., i, 3] for i, x in enumerate(components_apply(a, t_local)))
+        a, origin = _affine_parts(pm)
+        t_local = tuple(linear_combination((x, t), (1.0, 1.0)) for x, t in zip(components_apply(a, t_local), origin))
         rot = components_orthonormalize(a) if rot is None else components_orthonormal_product(a, rot)
     else:
         rot = _IDENTITY_C if rot is None else components_orthonormalize(rot)
@@ -1057,6 +1048,15 @@ def _parent_candidate(e, quat: bool = False):
 
 
 _IDENTITY_C = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
+
+
+def _affine_parts(m):
+    """``(3×3 components, translation components)`` of an affine ``m (..., 4, 4)``: contiguous copies
+    when animated (:func:`affine_components`; each entry is read three times), floats when constant
+    (a zero translation then adds nothing in :func:`linear_combination`)."""
+    if m.ndim > 2:
+        return affine_components(m)
+    return matrix_components(m), vector_components(m[:3, 3])
 
 
 def _parent_output(inp, cand_t, cand_r, w, active, quats: bool = False):
@@ -1083,11 +1083,11 @@ def _parent_output(inp, cand_t, cand_r, w, active, quats: bool = False):
     del cand_t, cand_r
     pim = _parent_inverse(inp)
     if not _is_identity(pim):   # (every candidate rotation is orthonormal already)
-        a = contiguous_components(pim) if pim.ndim > 2 else matrix_components(pim)
-        p = tuple(x + pim[..., i, 3] for i, x in enumerate(components_apply(a, p)))
+        a, origin = _affine_parts(pim)
+        p = tuple(linear_combination((x, t), (1.0, 1.0)) for x, t in zip(components_apply(a, p), origin))
         rot = components_orthonormal_product(a, rot)
     # translate = local origin − RT − RP + R·RP (the pivot stays where the blended frame puts it)
-    tr = tuple(x - y for x, y in zip(p, vector_components(inp["constraintRotateTranslate"])))
+    tr = tuple(linear_combination((1.0, -1.0), (x, y)) for x, y in zip(p, vector_components(inp["constraintRotateTranslate"])))
     rp = _f(inp["constraintRotatePivot"])
     if not _is_zero(rp):
         tr = tuple(x - y + z for x, y, z in zip(tr, vector_components(rp), components_apply(rot, vector_components(rp))))
@@ -1120,15 +1120,44 @@ class ScaleConstraint(NodeType):
 
     def compute(self, inp):
         rest = _f(inp["restScale"])
-        t = _targets(inp, ("targetScale", "targetParentMatrix"))
-        if t is None:
+        elems = inp.multi("target")
+        if not elems:
             return {"constraintScale": rest}
-        w, active = normalized_weights(t["targetWeight"])
-        parent_scale = np.linalg.norm(t["targetParentMatrix"][..., :3, :3], axis=-2)  # column lengths
-        s = blend_points(parent_scale * t["targetScale"], w)
-        pim = _parent_inverse(inp)[..., :3, :3]
-        out = s * norm(pim) * _f(inp["offset"])  # row lengths = 1 / parent scale
+        w, active = _weight_list(elems)
+        # component form: one (...) array per axis, no stacked (..., n, 4, 4) copy of the parent matrices
+        s = tuple(linear_combination(w, terms) for terms in zip(*(_target_world_scale(e) for _, e in elems)))
+        pim = _parent_inverse(inp)
+        if not _is_identity(pim):   # row lengths = 1 / parent scale
+            s = tuple(linear_combination((x,), (r,)) for x, r in zip(s, _matrix_lengths(pim, rows=True)))
+        s = tuple(linear_combination((x,), (o,)) for x, o in zip(s, vector_components(inp["offset"])))
+        out = vector_from_components(s, np.broadcast_shapes(components_shape(s), *(np.shape(x) for x in w)))
         return {"constraintScale": _rest_where_inactive(out, rest, active)}
+
+
+def _target_world_scale(e):
+    """World scale of one scaleConstraint target as components: the column lengths of
+    ``targetParentMatrix`` times ``targetScale``."""
+    scale = vector_components(e["targetScale"])
+    pm = _f(e["targetParentMatrix"])
+    if _is_identity(pm):
+        return scale
+    return tuple(linear_combination((c,), (x,)) for c, x in zip(_matrix_lengths(pm), scale))
+
+
+def _matrix_lengths(m, rows: bool = False):
+    """Column (or row) lengths of the upper 3×3 of ``m (..., 4, 4)`` as three components (floats for a
+    constant): ``sqrt(m₀ⱼ² + m₁ⱼ² + m₂ⱼ²)`` summed in that order, as ``np.linalg.norm(m, axis=-2)``."""
+    c = matrix_components(m)
+    if rows:
+        c = components_transpose(c)
+    out = []
+    for j in range(3):
+        a, b, d = c[0][j], c[1][j], c[2][j]
+        sq = a * a
+        sq += b * b
+        sq += d * d
+        out.append(float(np.sqrt(sq)) if isinstance(sq, float) else np.sqrt(sq, out=sq))
+    return tuple(out)
 
 
 _AIM_COMMON = (
@@ -1146,7 +1175,10 @@ _AIM_COMMON = (
 
 def _constrained_world_pivot(inp) -> np.ndarray:
     """World position of the constrained rotate pivot: ``inv(cpim) @ (T + RT + RP)``."""
-    local = _f(inp["constraintTranslate"]) + _f(inp["constraintRotatePivot"]) + _f(inp["constraintRotateTranslate"])
+    local = _f(inp["constraintTranslate"])
+    for name in ("constraintRotatePivot", "constraintRotateTranslate"):
+        if not _is_zero(inp[name]):   # (usually unset)
+            local = local + _f(inp[name])
     return _solve_affine(_parent_inverse(inp), local)
 
 
@@ -1161,14 +1193,15 @@ def _solve_affine(m, p) -> np.ndarray:
     m = _f(m)
     if m.ndim == 2:
         return p if np.array_equal(m, np.eye(4)) else transform_points(affine_inverse(m), p)
-    (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = matrix_components(m)
-    b0, b1, b2 = (x - m[..., i, 3] for i, x in enumerate(vector_components(p)))
+    lin, shift = affine_components(m)                                    # each entry is read several times
+    (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = lin
+    b0, b1, b2 = (x - t for x, t in zip(vector_components(p), shift))
     c00 = a11 * a22 - a12 * a21
     c10 = a12 * a20 - a10 * a22
     c20 = a10 * a21 - a11 * a20
     det = a00 * c00 + a01 * c10 + a02 * c20
     # the same singularity screen as inverse3: |det| <= 1e-12·(largest entry)³
-    scale = max(float(np.max(np.abs(m[..., :3, :3]))), _EPS)
+    scale = max(max(max(float(x.max()), -float(x.min())) for row in lin for x in row), _EPS)
     singular = np.abs(det) <= 1e-12 * scale ** 3
     r = 1.0 / np.where(singular, 1.0, det) if np.any(singular) else 1.0 / det
     out = np.empty(np.broadcast_shapes(det.shape, np.shape(b0)) + (3,))
@@ -1386,11 +1419,23 @@ def _vertex_normals_of(mesh, vertex_ids) -> np.ndarray:
     else:
         faces = mesh.faces
         f = faces[np.isin(faces, vertex_ids).any(axis=1)]                    # (t, 3) the faces around them
-        a, b, c = (mesh.vertices[..., f[:, k], :] for k in range(3))
-        face_n = cross(b - a, c - a)                                         # (..., t, 3), length 2·area
+        used, corner = np.unique(f, return_inverse=True)
+        corner = corner.reshape(f.shape)
+        # their corners' coordinates as contiguous rows (u, 3, ...): the frames ride along
+        rows = np.ascontiguousarray(np.moveaxis(mesh.vertices[..., used, :], (-2, -1), (0, 1)))
+        a, b, c = (rows[corner[:, k]] for k in range(3))                     # (t, 3, ...)
+        b -= a
+        c -= a
+        face_n = np.stack(components_cross(b.swapaxes(0, 1), c.swapaxes(0, 1)), axis=1)  # (t, 3, ...), 2·area
         del a, b, c
         incidence = (f[None, :, :] == np.asarray(vertex_ids)[:, None, None]).sum(-1).astype(np.float64)  # (k, t)
-        n = incidence @ face_n                                               # (..., k, 3): sum per vertex
+        n = np.tensordot(incidence, face_n, axes=1)                          # (k, 3, ...): sum per vertex
+        length = np.sqrt(n[:, 0] * n[:, 0] + n[:, 1] * n[:, 1] + n[:, 2] * n[:, 2])[:, None]
+        if (length > 1e-300).all():
+            n /= length
+        else:
+            n = np.where(length > 1e-300, n / np.maximum(length, 1e-300), 0.0)
+        return np.moveaxis(n, (0, 1), (-2, -1))                              # (..., k, 3)
     length = np.sqrt(np.einsum("...i,...i->...", n, n))[..., None]
     return np.where(length > 1e-300, n / np.maximum(length, 1e-300), 0.0)
 
@@ -1437,7 +1482,7 @@ class PointOnPolyConstraint(NodeType):
                 raise GraphError(f"{inp.node}.target.targetMesh expects a mesh, got {type(mesh).__name__}")
             pos, frame = uv_pin_frames(mesh, e["targetU"], e["targetV"])
             off_t = _f(e["targetOffsetTranslate"])
-            cand_t.append(pos + transform_vectors(frame, off_t))
+            cand_t.append(pos if _is_zero(off_t) else pos + transform_vectors(frame, off_t))
             cand_r.append(_mm(frame, _rot_or_none(e["targetOffsetRotate"])))
             weights.append(_f(e["targetWeight"]))
         w, active = normalized_weights(_stack_last(weights, 0))

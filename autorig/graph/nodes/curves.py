@@ -324,8 +324,9 @@ class ClosestPointOnSurface(NodeType):
     """closestPointOnSurface: the point of ``inputSurface`` closest to ``inPosition``
     (``position``, ``parameterU``, ``parameterV``): the global search of
     ``nurbs.closest_point_on_surface`` (Newton over all frames at once, restarted in every
-    cell of the surface whose bounds say a closer point may hide there), warm-started from
-    a few frames' results when the query moves smoothly (same result, cheaper)."""
+    cell of the surface whose bounds say a closer point may hide there; a constant ribbon,
+    degree 1 with 2 CVs in one direction, as a certified 1-D problem), warm-started from a
+    few frames' results when the query moves smoothly (same result, cheaper)."""
 
     type_name = "closestPointOnSurface"
     attributes = (

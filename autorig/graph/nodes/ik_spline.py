@@ -19,9 +19,10 @@ The solve:
    whose coefficients are a few dot products of the span's Taylor coefficients there: each
    bone is Newton on those ``(F,)`` numbers for all frames at once, from the series root of
    the first terms; frames whose bone ends past the span go on from the next span's start
-   (or the straight extension), and any frame that does not converge or lands before the
-   previous joint gets the general solve: the first crossing bracketed by walking a sample
-   grid of the curve, then safeguarded Newton (bisection when a step leaves the bracket).
+   (or the straight extension, where the squared chord is a quadratic solved in closed
+   form), and any frame that does not converge or lands before the previous joint gets
+   the general solve: the first crossing bracketed by walking a sample grid of the curve,
+   then safeguarded Newton (bisection when a step leaves the bracket).
    The curve is evaluated from per-span power-basis coefficients built once per chunk from
    ``autorig.math.nurbs.basis_functions``.
    Bone lengths come out within ~1e-9 of the (scaled) rest lengths.
@@ -679,11 +680,14 @@ def _value(E, x):
     return v
 
 
-def _newton_chord(E, L, tol_f, x, iterations: int, full_steps: int = 2):
+def _newton_chord(E, L, tol_f, x, iterations: int, x_max=None, full_steps: int = 2):
     """Newton on ``|chord(x)| = L`` with ``|chord(x)|² = Σ E_n xⁿ`` (``E_n (n,)``, None for
     zero; ``L``, ``tol_f`` scalars or ``(n,)``), from ``x (n,)``: ``full_steps`` steps on every
     frame, then only on the frames left. A frame is done one step after ``|chord − L| <=
-    tol_f`` (from there the step lands within ~tol_f²). Returns ``(x, done (n,) bool)``."""
+    tol_f`` (from there the step lands within ~tol_f²). ``x_max (n,)``: after the full steps,
+    frames still iterating past it with the chord there still short stop, not done (their
+    root lies past the span: the caller goes on in the next one). Returns ``(x, done (n,)
+    bool)``."""
     n = len(x)
     out = done = None
     idx = None                                       # frames still iterating (None: all)
@@ -703,19 +707,29 @@ def _newton_chord(E, L, tol_f, x, iterations: int, full_steps: int = 2):
             done[idx] = True
             return out, done
         if it + 1 >= full_steps:                     # go on with the frames left only
-            k = np.nonzero(~near)[0]
+            go_on = ~near
+            beyond = go_on & (x > x_max) if x_max is not None else None
+            if beyond is not None and beyond.any():
+                j = np.nonzero(beyond)[0]
+                Lj = L[j] if np.ndim(L) else L
+                go_on[j[_value([None if e is None else e[j] for e in E], x_max[j]) < Lj * Lj]] = False
+            k = np.nonzero(go_on)[0]
             if idx is None:
                 out, done = x, near.copy()
                 idx = k
-            else:
-                fin = np.nonzero(near)[0]
+            else:                                    # the frames leaving: done, or stopped past x_max
+                fin = np.nonzero(~go_on)[0]
                 out[idx[fin]] = x[fin]
-                done[idx[fin]] = True
+                done[idx[fin]] = near[fin]
                 idx = idx[k]
             x = x[k]
             E = [None if e is None else e[k] for e in E]
             L = L[k] if np.ndim(L) else L
             tol_f = tol_f[k] if np.ndim(tol_f) else tol_f
+            if x_max is not None:
+                x_max = x_max[k]
+            if not len(k):
+                break
     if idx is None:
         return x, np.zeros(n, dtype=bool)
     out[idx] = x
@@ -776,11 +790,11 @@ def _advance(walk: _SpanWalk, b, L, tol, iterations):
         if len(E) > 4:
             x -= 0.5 * E[4] * (d0 * d0) * inv
         d0 *= np.clip(x, 0.5, 1.5)
-    x, done = _newton_chord(E, L, tol_f, d0, iterations)
     x_end = 1.0 - walk.t                            # to the span's end (none on the straight extension)
     beyond = walk.s == walk.S
     if beyond.any():
         x_end[beyond] = np.inf
+    x, done = _newton_chord(E, L, tol_f, d0, iterations, x_end)
     past = x > x_end
     walk.t += x                                     # the frames not ok are placed below
     ok = done & ~past & ((x > 0.0) | (L <= 0.0))
@@ -813,12 +827,19 @@ def _cross_spans(walk: _SpanWalk, P, idx, L, over, tol, iterations):
         s = s + 1
         coef = walk.coefficients(s, idx)
         w = [coef[0] - P] + coef[1:]
-        if (s >= S).all():                          # the straight extension: a line (chord² a quadratic)
+        line = s >= S                               # the straight extension: chord² a quadratic
+        if line.all():
             w[2:] = [None] * (len(w) - 2)
         E = _square_coefficients(w)
-        tol_f = 1e4 * tol * np.maximum(L, 1.0)
-        x, done = _newton_chord(E, L, tol_f, np.clip(over, 0.0, 1.0), iterations)
-        past = (x > 1.0) & (s < S)
+        if line.all():
+            x, done = _line_root(E, L)
+        else:
+            tol_f = 1e4 * tol * np.maximum(L, 1.0)
+            x, done = _newton_chord(E, L, tol_f, np.clip(over, 0.0, 1.0), iterations, np.where(line, np.inf, 1.0))
+            if line.any():
+                k = np.nonzero(line)[0]
+                x[k], done[k] = _line_root([e[k] for e in E[:3]], L[k] if np.ndim(L) else L)
+        past = (x > 1.0) & ~line
         ok = done & ~past & (x >= 0.0)
         if ok.all():
             walk.settle(idx, s, x, coef)
@@ -836,6 +857,18 @@ def _cross_spans(walk: _SpanWalk, P, idx, L, over, tol, iterations):
         idx, s, P, over = idx[k], s[k], np.take(P, k, axis=1), x[k] - 1.0
         L = L[k] if np.ndim(L) else L
     return np.concatenate(failed) if failed else np.zeros(0, dtype=np.intp)
+
+
+def _line_root(E, L):
+    """The larger root ``x (n,)`` of ``E₀ + E₁x + E₂x² = L²`` (a chord from a point to a
+    line, ``E_n (n,)``), in the cancellation-free form, and whether it is valid (a line
+    with a direction, the point closer than ``L``: then the root is positive)."""
+    b = 0.5 * E[1]
+    c = E[0] - L * L
+    root = np.sqrt(np.maximum(b * b - E[2] * c, 0.0))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        x = np.where(b >= 0.0, -c / (b + root), (root - b) / E[2])
+    return x, (E[2] > 0.0) & (c < 0.0) & np.isfinite(x)
 
 
 def _join3(c):
@@ -1014,10 +1047,12 @@ def _matrix_c(q):
     return [[e(r, c) for c in range(3)] for r in range(3)]
 
 
-def _advanced_frames(inp, quats, dirs, pts, fraction, pim, ref, right=None):
+def _advanced_frames(inp, transported, dirs, pts, fraction, pim, ref, right=None):
     """:func:`_advanced_twist` on components: each joint's orientation ``m[r][c]`` (rows of
     ``(F,)`` components) re-aimed so its ``dWorldUpAxis`` turns toward the world up; ``None``
-    for the relative type (the transported frames stay). ``right[k]``: a constant quaternion
+    for the relative type (the transported frames stay). ``transported()``: the transported
+    orientations (quaternion components per joint), asked for only where read (the
+    "closest" up axis, frames without an up ⟂ the bone). ``right[k]``: a constant quaternion
     (tuple of floats) applied on the right of joint k's result (its roll/twist), folded into
     the constant local frame (the product cached by ``ref``)."""
     wut = int(_scalar_enum(inp["dWorldUpType"]))
@@ -1055,8 +1090,7 @@ def _advanced_frames(inp, quats, dirs, pts, fraction, pim, ref, right=None):
         end_const = local_dir(v1) if wut == 6 else None
     axis_index, sign = _UP_AXES[int(_scalar_enum(inp["dWorldUpAxis"]))]
     out = []
-    for k, o in enumerate(quats):
-        d = dirs[k]
+    for k, d in enumerate(dirs):
         if start_pt is not None:
             s = tuple(start_pt[i] - pts[k][i] for i in range(3))
             e = tuple(end_pt[i] - pts[k][i] for i in range(3)) if end_pt is not None else None
@@ -1085,8 +1119,9 @@ def _advanced_frames(inp, quats, dirs, pts, fraction, pim, ref, right=None):
             ca, sa = (1.0 - t2) * inv, (2.0 * tau) * inv
             up = tuple(ca * su[i] + sa * ds[i] for i in range(3))
             up_ok = (up[0] != 0.0) | (up[1] != 0.0) | (up[2] != 0.0)
-        cur = _qentry(o)                              # the transported frame's entries, on demand
+        cur = None                                   # the transported frame's entries, on demand
         if sign == 0.0:                              # closest: the sign that turns least from the transported frame
+            cur = _qentry(transported()[k])
             sgn = np.where(components_dot((cur(0, axis_index), cur(1, axis_index), cur(2, axis_index)), up) < 0.0, -1.0, 1.0)
         else:
             sgn = sign
@@ -1096,6 +1131,7 @@ def _advanced_frames(inp, quats, dirs, pts, fraction, pim, ref, right=None):
         K = ref.up_frame_times(k, axis_index, sign, None if right is None else right[k])
         new = _times_const(_world_frame(d, up, sgn if sign == 0.0 else None), K)
         if not np.all(up_ok):
+            cur = cur or _qentry(transported()[k])
             keep = [[cur(r, c) for c in range(3)] for r in range(3)]
             if right is not None and right[k] is not None:
                 keep = _mm(keep, _const_rows(ref.twist_matrix(right[k])))
@@ -1274,27 +1310,29 @@ def _spline_reference(chain):
     return cached_for_rest(chain, "spline", _SplineReference)
 
 
-def _solve_framed(chain, inp, model: PowerBasisCurve, lengths, scale, pim):
-    """:func:`solve_spline_ik` for constant rest data on an animated power-basis curve, in
-    components over frames (the common case; same results as the general path).
-    ``lengths``: the bones' chord lengths, ``(J−1,)``, or ``(F, J−1)`` with animated stretch."""
-    ref = _spline_reference(chain)
-    F = model.frames
-    J = chain.count
-    offset = _f(inp["offset"])
-    u0 = np.broadcast_to(model.lo + offset * (model.hi - model.lo), (F,))
-    # one length per bone: a scalar, or a contiguous (F,) row when stretch animates it
-    bones = np.ascontiguousarray(np.moveaxis(lengths, -1, 0))
-    pts = _chord_chain(model, u0, list(bones))
-    # parallel transport (module doc, step 3): o_k = between(pre_d, d_k) ⊗ pre with
-    # pre = o_{k−1} ⊗ r_k (r_k = q_ref[k−1]* ⊗ q_ref[k], the rest step) and pre_d the bone's
-    # local axis through pre. In joint k−1's frame that is o_k = o_{k−1} ⊗ q_k ⊗ r_k with
-    # q_k = between(w_k, o_{k−1}* d_k), w_k = r_k applied to the local axis (a constant): the
-    # local rotation needs no product with o_{k−1}.
-    advanced = bool(np.asarray(inp["dTwistControlEnable"]).reshape(-1)[0])
+def _unit_bones(pts):
+    """Unit bone directions (components ``(F,)`` each) from joint points ``pts`` (list of
+    ``(3, F)``), or None when some bone has zero length (its direction is the transported one)."""
+    dirs = []
+    for k in range(len(pts) - 1):
+        b = tuple(pts[k + 1][i] - pts[k][i] for i in range(3))
+        ln = np.sqrt(b[0] * b[0] + b[1] * b[1] + b[2] * b[2])
+        if not np.all(ln > 1e-12):
+            return None
+        inv = 1.0 / ln
+        dirs.append((b[0] * inv, b[1] * inv, b[2] * inv))
+    return dirs
+
+
+def _transport(ref: "_SplineReference", pts, F: int, last: bool):
+    """Parallel transport down the chain (see :func:`_solve_framed`): each joint's world
+    orientation ``o_k`` (quaternion components ``(F,)``), its unit bone direction ``d_k``, the
+    zero-length bones' masks (None where none) and the bends ``q_k`` (rows ``(4, F)``).
+    ``last``: also the last joint's orientation (else only its bend)."""
     quats, dirs, zero_bones, bends = [], [], [], []
     prev = None
-    for k in range(J - 1):
+    n_bones = len(pts) - 1
+    for k in range(n_bones):
         b = tuple(pts[k + 1][i] - pts[k][i] for i in range(3))
         ln = np.sqrt(b[0] * b[0] + b[1] * b[1] + b[2] * b[2])
         w = ref.w[k]
@@ -1315,13 +1353,46 @@ def _solve_framed(chain, inp, model: PowerBasisCurve, lengths, scale, pim):
         bend = _qbetween(w, d_local)
         dirs.append(d)
         bends.append(bend)
-        if k == J - 2 and not advanced:                     # the last orientation has no use
+        if k == n_bones - 1 and not last:                 # the last orientation has no use
             break
         step = _sandwich_matrix(_IDENTITY_Q, ref.r[k]) @ bend          # bend ⊗ r_k
         o = tuple(step) if prev is None else _qmul(prev, step)
         o = tuple(c if np.shape(c) == (F,) else np.broadcast_to(c, (F,)) for c in o)
         quats.append(o)
         prev = o
+    return quats, dirs, zero_bones, bends
+
+
+def _solve_framed(chain, inp, model: PowerBasisCurve, lengths, scale, pim):
+    """:func:`solve_spline_ik` for constant rest data on an animated power-basis curve, in
+    components over frames (the common case; same results as the general path).
+    ``lengths``: the bones' chord lengths, ``(J−1,)``, or ``(F, J−1)`` with animated stretch."""
+    ref = _spline_reference(chain)
+    F = model.frames
+    J = chain.count
+    offset = _f(inp["offset"])
+    u0 = np.broadcast_to(model.lo + offset * (model.hi - model.lo), (F,))
+    # one length per bone: a scalar, or a contiguous (F,) row when stretch animates it
+    bones = np.ascontiguousarray(np.moveaxis(lengths, -1, 0))
+    pts = _chord_chain(model, u0, list(bones))
+    # parallel transport (module doc, step 3): o_k = between(pre_d, d_k) ⊗ pre with
+    # pre = o_{k−1} ⊗ r_k (r_k = q_ref[k−1]* ⊗ q_ref[k], the rest step) and pre_d the bone's
+    # local axis through pre. In joint k−1's frame that is o_k = o_{k−1} ⊗ q_k ⊗ r_k with
+    # q_k = between(w_k, o_{k−1}* d_k), w_k = r_k applied to the local axis (a constant): the
+    # local rotation needs no product with o_{k−1}.
+    advanced = bool(np.asarray(inp["dTwistControlEnable"]).reshape(-1)[0])
+    if advanced:
+        # advanced twist aims each joint from its bone and up alone: the transported frames
+        # are read only where that frame is undefined or for the "closest" up axis, so they
+        # are computed on first use (unless a zero-length bone needs them for its direction)
+        dirs = _unit_bones(pts)
+        transport = functools.cache(lambda: _transport(ref, pts, F, True))
+        if dirs is None:
+            _, dirs, zero_bones, _ = transport()
+        else:
+            zero_bones = [None] * (J - 1)
+    else:
+        _, dirs, zero_bones, bends = _transport(ref, pts, F, False)
     roll = _f(inp["roll"])
     twist = _f(inp["twist"])
     twists = [None] * (J - 1)
@@ -1340,11 +1411,11 @@ def _solve_framed(chain, inp, model: PowerBasisCurve, lengths, scale, pim):
         if any(z is not None for z in zero_bones):        # as the general path: the frame's X axis
             for k, z in enumerate(zero_bones):
                 if z is not None:
-                    x_axis = _qrot(quats[k], (1.0, 0.0, 0.0))
+                    x_axis = _qrot(transport()[0][k], (1.0, 0.0, 0.0))
                     dirs[k] = tuple(np.where(z, x_axis[i], dirs[k][i]) for i in range(3))
         constant = [tw is not None and all(isinstance(c, float) for c in tw) for tw in twists]
         right = [tw if c else None for tw, c in zip(twists, constant)]
-        mats = _advanced_frames(inp, quats, dirs, pts, ref.fraction, pim, ref, right)
+        mats = _advanced_frames(inp, lambda: transport()[0], dirs, pts, ref.fraction, pim, ref, right)
         if mats is not None:
             for k in range(J - 1):
                 if twists[k] is not None and not constant[k]:

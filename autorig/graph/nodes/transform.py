@@ -17,10 +17,13 @@ The world matrix is ``parentMatrix @ matrix`` (``matrix`` alone when
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
-from autorig.graph.node import RIGID, Attr, NodeType, register_node
-from autorig.math import affine_inverse, euler_to_matrix, matrix_product, rigid_inverse, shear_matrix3, ROTATION_ORDERS
+from autorig.graph.node import RIGID, SCALED, Attr, NodeType, register_node
+from autorig.math import (affine_inverse, euler_to_matrix, matrix_product, rigid_inverse, scaled_rigid_inverse,
+                          shear_matrix3, ROTATION_ORDERS)
 
 _ORDER = tuple(ROTATION_ORDERS)
 
@@ -94,6 +97,10 @@ def _compose_local(rotation, translation, *, left=None, right=None, row_scale=No
         out = np.empty(lead + (4, 4))
         a = np.eye(3) if left is None else left
         b = np.eye(3) if right is None else right
+        if row_scale is not None and row_scale.ndim == 1:  # constant diagonals are part of the constant map
+            a, row_scale = row_scale[:, None] * a, None
+        if col_scale is not None and col_scale.ndim == 1:
+            b, col_scale = b * col_scale, None
         k = np.zeros((9, 16))
         k[:, _LINEAR_SLOTS] = (a.T[:, None, :, None] * b[None, :, None, :]).reshape(9, 9)
         rot = np.broadcast_to(rotation, lead + (3, 3)).reshape(-1, 9)
@@ -108,7 +115,20 @@ def _compose_local(rotation, translation, *, left=None, right=None, row_scale=No
         if left is not None:
             linear = left @ linear
         out = _scale_linear(_affine(linear, translation), row_scale, col_scale)
-    return out if parent is None else matrix_product(parent, out)
+    if parent is None:
+        return out
+    if parent.ndim > 2 and out.ndim == 2:  # an animated parent over a constant local
+        return _times_constant(parent, out)
+    return matrix_product(parent, out)
+
+
+def _times_constant(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``a @ b`` of ``a`` (…,4,4) and a constant ``b`` (4,4): one BLAS product, as :func:`matrix_product`
+    does, written into a fresh (…,4,4) array (not a reshaped view of one: ``Graph.evaluate`` hands an
+    array that owns its memory to the caller without copying it)."""
+    out = np.empty(a.shape)
+    np.matmul(a.reshape(-1, 4), b, out=out.reshape(-1, 4))
+    return out
 
 
 def _world_by_rotation(parent, rotation, translation, left, right, row_scale, col_scale) -> np.ndarray:
@@ -140,19 +160,25 @@ def _world_by_rotation(parent, rotation, translation, left, right, row_scale, co
 
 def _scale_linear(m: np.ndarray, row_scale, col_scale) -> np.ndarray:
     """``m`` (…,4,4) with ``m[:3, :3] ← diag(row_scale) @ m[:3, :3] @ diag(col_scale)`` (None: no
-    scaling), in place unless the scales have frames that ``m`` lacks."""
+    scaling), in place unless the scales have frames that ``m`` lacks.
+
+    Batches are scaled components first: the factor ``row_i · col_j`` is a contiguous (3, 3, …)
+    array multiplied into the (3, 3, …) view of ``m``, so numpy's loops run along the frames (on
+    the frames-first layout the inner loops would have 3 elements, about five times slower).
+    """
     if row_scale is None and col_scale is None:
         return m
-    if row_scale is None:
-        factor = col_scale[..., None, :]
-    elif col_scale is None:
-        factor = row_scale[..., :, None]
-    else:
-        factor = row_scale[..., :, None] * col_scale[..., None, :]
-    lead = factor.shape[:-2]
-    if len(lead) > m.ndim - 2:
+    lead = np.broadcast_shapes(m.shape[:-2], *(s.shape[:-1] for s in (row_scale, col_scale) if s is not None))
+    if lead != m.shape[:-2]:
         m = np.array(np.broadcast_to(m, lead + (4, 4)))
-    m[..., :3, :3] *= factor
+    if not lead:  # one matrix
+        m[:3, :3] *= (1.0 if row_scale is None else row_scale[:, None]) * (1.0 if col_scale is None else col_scale)
+        return m
+    rows, cols = (None if v is None else np.ascontiguousarray(np.moveaxis(np.broadcast_to(v, lead + (3,)), -1, 0))
+                  for v in (row_scale, col_scale))
+    factor = cols[None] if rows is None else rows[:, None] if cols is None else rows[:, None] * cols[None]
+    linear = np.moveaxis(m[..., :3, :3], (-2, -1), (0, 1))
+    np.multiply(linear, factor, out=linear)
     return m
 
 
@@ -163,9 +189,20 @@ def _is_affine(m: np.ndarray) -> bool:
 
 def _euler_factor(angles) -> np.ndarray | None:
     """xyz-order rotation (3,3)/(…,3,3) of rotateAxis/jointOrient angles, or None when all are zero."""
+    if angles.ndim == 1:  # a constant: the same few orients come back on every evaluation
+        values = tuple(angles.tolist())
+        return None if values == (0.0, 0.0, 0.0) else _constant_euler_factor(values)
     if not _differs(angles, 0.0):
         return None
     return euler_to_matrix(angles, "xyz")
+
+
+@functools.lru_cache(maxsize=4096)
+def _constant_euler_factor(angles: tuple[float, float, float]) -> np.ndarray:
+    """:func:`_euler_factor` of one constant triple, shared (read-only) between calls."""
+    m = euler_to_matrix(np.array(angles), "xyz")
+    m.flags.writeable = False
+    return m
 
 
 def _unless_unit(s: np.ndarray) -> np.ndarray | None:
@@ -184,10 +221,13 @@ def _differs(v: np.ndarray, value: float) -> bool:
 class _DagNode(NodeType):
     """Shared output logic of transforms and joints: world, inverse and parent-inverse matrices.
 
-    Rigidity is proven from structure, never tested per frame: the local matrix is rigid when the
-    node's own inputs hold no scale or shear (:meth:`local_is_rigid`), the world matrix when the
-    local is and the parent matrix is (a rigid DAG parent says so, see :data:`RIGID`). Rigid
-    matrices take the transpose inverse; the others the affine one. A child's
+    Matrix structure is proven from the node's inputs, never tested per frame. The local 3×3 is a
+    rotation times ``diag(scale)`` (the node's own scale) when its inputs hold no shear and no joint
+    scale compensation (:meth:`local_scale`); rigid when that scale is one. The world matrix keeps
+    the local's structure under a rigid parent (a rigid DAG parent says so, see :data:`RIGID`), and a
+    joint's compensation ``inverseScale`` cancels its parent's own scale (:data:`SCALED`). Rigid
+    matrices take the transpose inverse, rotation-times-scale ones the transpose divided by the
+    scale (:func:`scaled_rigid_inverse`), the others the affine one. A child's
     ``parentInverseMatrix`` is its parent's ``worldInverseMatrix``, computed once for all children.
     """
 
@@ -197,50 +237,76 @@ class _DagNode(NodeType):
         """The local matrix (…,4,4), or ``parent @ local`` for a ``parent`` (4,4)/(…,4,4)."""
         raise NotImplementedError
 
-    def local_is_rigid(self, inp) -> bool:  # pragma: no cover - abstract
-        """Whether the local matrix is rotation and translation only for every frame."""
+    def local_scale(self, inp) -> tuple[bool, np.ndarray | None]:  # pragma: no cover - abstract
+        """``(True, s)`` when the local 3×3 is a rotation times ``diag(s)`` for every frame (``s`` (3,)/(…,3),
+        None when it is one: the local is rigid); ``(False, None)`` when it may be any linear map."""
         raise NotImplementedError
+
+    def world_scale(self, inp, local: tuple[bool, np.ndarray | None]) -> tuple[bool, np.ndarray | None]:
+        """:meth:`local_scale` of the world matrix, given the local's: a rigid parent keeps it."""
+        return local if local[0] and inp.rigid("parentMatrix") else (False, None)
 
     def compute(self, inp):
         # Inverses are returned as thunks: the graph computes them only if something reads them.
         out = {}
-        rigid = set()
+        rigid: set[str] = set()
+        scaled: dict[str, np.ndarray] = {}
         wanted = inp.wanted
         if "parentInverseMatrix" in wanted:
             out["parentInverseMatrix"] = inp.inverse("parentMatrix")
             if inp.rigid("parentMatrix"):
                 rigid.add("parentInverseMatrix")
-        if wanted & {"matrix", "inverseMatrix", "worldMatrix", "worldInverseMatrix"}:
-            world_wanted = wanted & {"worldMatrix", "worldInverseMatrix"}
-            local_rigid = self.local_is_rigid(inp)
-            world_rigid = local_rigid and bool(world_wanted) and inp.rigid("parentMatrix")
+        if not wanted.isdisjoint(_MATRIX_OUTPUTS):
+            world_wanted = not wanted.isdisjoint(_WORLD_OUTPUTS)
+            local_shape = self.local_scale(inp)
             parent = inp["parentMatrix"] if world_wanted else None
             inherits = inp["inheritsTransform"] if world_wanted else None
-            if world_wanted and not wanted & {"matrix", "inverseMatrix"} and inherits.all():
+            if world_wanted and wanted.isdisjoint(_LOCAL_OUTPUTS) and inherits.all():
                 # the parent goes into the composition (no separate product of the local by it)
                 world = self.local_matrix(inp, parent=parent)
             else:
                 local = self.local_matrix(inp)
                 out["matrix"] = local
-                out["inverseMatrix"] = _inverse_thunk(local, local_rigid)
-                if local_rigid:
-                    rigid.update(("matrix", "inverseMatrix"))
+                out["inverseMatrix"] = _inverse_thunk(local, local_shape)
+                _note_structure(local_shape, "matrix", "inverseMatrix", rigid, scaled)
                 if world_wanted:
                     world = matrix_product(parent, local)
                     if not inherits.all():
                         world = np.where(np.asarray(inherits)[..., None, None], world, local)
             if world_wanted:
+                world_shape = self.world_scale(inp, local_shape)
                 out["worldMatrix"] = world
-                out["worldInverseMatrix"] = _inverse_thunk(world, world_rigid)
-                if world_rigid:
-                    rigid.update(("worldMatrix", "worldInverseMatrix"))
+                out["worldInverseMatrix"] = _inverse_thunk(world, world_shape)
+                _note_structure(world_shape, "worldMatrix", "worldInverseMatrix", rigid, scaled)
         out[RIGID] = frozenset(rigid)
+        if scaled:
+            out[SCALED] = scaled
         return out
 
 
-def _inverse_thunk(m: np.ndarray, rigid: bool):
-    """The inverse of ``m`` (…,4,4), computed when called: the transpose form when ``m`` is rigid."""
-    return (lambda: rigid_inverse(m)) if rigid else (lambda: affine_inverse(m))
+_LOCAL_OUTPUTS = frozenset(("matrix", "inverseMatrix"))
+_WORLD_OUTPUTS = frozenset(("worldMatrix", "worldInverseMatrix"))
+_MATRIX_OUTPUTS = _LOCAL_OUTPUTS | _WORLD_OUTPUTS
+
+
+def _note_structure(shape, matrix: str, inverse: str, rigid: set, scaled: dict) -> None:
+    """Record a :meth:`_DagNode.local_scale`-style fact of output ``matrix`` (and its ``inverse``)."""
+    proven, scale = shape
+    if proven and scale is None:
+        rigid.update((matrix, inverse))
+    elif proven:
+        scaled[matrix] = scale
+
+
+def _inverse_thunk(m: np.ndarray, shape):
+    """The inverse of ``m`` (…,4,4), computed when called, for its :meth:`_DagNode.local_scale`-style
+    structure: the transpose form when rigid, the transpose over the scale when a rotation times a scale."""
+    proven, scale = shape
+    if not proven:
+        return lambda: affine_inverse(m)
+    if scale is None:
+        return lambda: rigid_inverse(m)
+    return lambda: scaled_rigid_inverse(m, scale)
 
 
 _TRANSFORM_LOCAL = ("translate", "rotate", "scale", "shear", "rotateOrder", "rotateAxis", "rotatePivot",
@@ -286,9 +352,11 @@ class Transform(_DagNode):
                            + (rot_axis @ (sp + st - rp)[..., None])[..., 0])
         return _compose_local(rotation, translation, right=inner, col_scale=scale, parent=parent)
 
-    def local_is_rigid(self, inp) -> bool:
-        # pivots only move the origin; rotate and rotateAxis are rotations
-        return not (_differs(inp["scale"], 1.0) or _differs(inp["shear"], 0.0))
+    def local_scale(self, inp):
+        # pivots only move the origin; rotate and rotateAxis are rotations: R @ RA @ S without shear
+        if _differs(inp["shear"], 0.0):
+            return False, None
+        return True, _unless_unit(inp["scale"])
 
 
 _JOINT_LOCAL = ("translate", "rotate", "scale", "rotateOrder", "rotateAxis", "jointOrient",
@@ -328,11 +396,26 @@ class Joint(_DagNode):
                               right=_euler_factor(inp["rotateAxis"]), row_scale=compensation,
                               col_scale=_unless_unit(inp["scale"]), parent=parent)
 
-    def local_is_rigid(self, inp) -> bool:
-        # jointOrient, rotate and rotateAxis are rotations; scale and the compensation IS are not
-        if _differs(inp["scale"], 1.0):
-            return False
-        return not (inp["segmentScaleCompensate"].any() and _differs(inp["inverseScale"], 1.0))
+    def local_scale(self, inp):
+        # jointOrient, rotate and rotateAxis are rotations: JO @ R @ RA @ S unless the compensation IS applies
+        if inp["segmentScaleCompensate"].any() and _differs(inp["inverseScale"], 1.0):
+            return False, None
+        return True, _unless_unit(inp["scale"])
+
+    def world_scale(self, inp, local):
+        if local[0]:
+            return super().world_scale(inp, local)
+        # P @ IS @ JO @ R @ RA @ S with P = Q·diag(σ), σ the parent's own scale: IS = diag(1/σ)
+        # when it compensates every frame with the very values σ, and P @ IS = Q (to rounding).
+        sigma = inp.scaled("parentMatrix")
+        if sigma is None or not (inp["segmentScaleCompensate"].all() and inp["inheritsTransform"].all()):
+            return False, None
+        inverse_scale = inp["inverseScale"]
+        if not (sigma is inverse_scale or (sigma.shape == inverse_scale.shape and np.array_equal(sigma, inverse_scale))):
+            return False, None
+        if not (np.abs(inverse_scale) > 1e-12).all():  # local_matrix leaves such axes uncompensated
+            return False, None
+        return True, _unless_unit(inp["scale"])
 
 
 @register_node

@@ -1,0 +1,533 @@
+"""Closest point on a ruled NURBS surface: the global minimum as a 1-D problem (pure numpy).
+
+A polynomial surface of degree 1 with 2 CVs in one direction (the ribbon: two rows of CVs) is
+``S(u, v) = (1 − t)·A(v) + t·B(v)`` with ``t`` the linear direction's parameter scaled to
+[0, 1] and ``A``, ``B`` the two rows' curves. For fixed v the closest t is the clamped linear
+projection ``clamp((q − A)·D / D·D, 0, 1)`` (``D = B − A``), so the squared distance
+``F(v) = min_t |S(t, v) − q|²`` is a function of v alone: Newton's method runs on it in 1-D
+(by the envelope theorem F'/2 = S_v·r with r = S − q; F''/2 is the Schur complement
+``c − b²/a`` of the 2-D Hessian [[a, b], [b, c]] where t is interior, ``c`` where it is held).
+
+Global minimum (certificates, no sampling): the v-domain is cut into cells (each span into
+8); the strip over a cell lies within ``ρ`` of the segment between A and B at the cell's
+middle (Bézier hulls), which gives every cell a lower bound ``|q − mid segment| − ρ`` on its
+distance: cells whose bound comes no nearer than the result cannot hold a closer point.
+
+1. The remaining ("near") cells form one run of cells around the result inside one C¹ piece
+   of the curves, on which F is convex: F''/2 >= 0 from Bézier bounds on |S_v|², S_vv, |D|²,
+   D_v and D·S_v with |r| bounded on the cell (a per-cell reach, then a sharper per-query
+   floor). A converged local minimum is then the only minimum of that run, hence global.
+2. Otherwise every near cell gets Newton kept inside it: its minimum is exact where F is
+   convex on it, and F >= F(v*) − |m|·h² (m the floor of F''/2, h the width) rules out a
+   non-convex one whose bound stays above the best; on 4 and 16 times finer cells if need be.
+
+Queries neither settles (F nearly flat at its minimum: a query near the centre of curvature)
+get the general 2-D search of :mod:`autorig.math.nurbs` (its result kept where closer).
+"""
+
+from __future__ import annotations
+
+from math import comb
+
+import numpy as np
+
+from autorig.math.nurbs import _bezier_rows, _prepare, _sample_params, _span_polys, _SurfaceQueries
+
+__all__ = ["ruled_direction", "RuledClosest", "solve_ruled"]
+
+_EPS = 1e-300
+
+
+def ruled_direction(cvs_shape, degree_u: int, degree_v: int, weights, periodic_u: bool,
+                    periodic_v: bool) -> int | None:
+    """The linear direction (0 = u, 1 = v) of a surface this module solves, or None: a
+    constant (``cvs_shape`` (n_u, n_v, 3)), polynomial, non-periodic surface of degree 1 with
+    exactly 2 CVs in that direction. (An animated surface would need its cell bounds per frame:
+    measured, that costs more than the general search it would save.)"""
+    if len(cvs_shape) != 3 or weights is not None or periodic_u or periodic_v:
+        return None
+    n_u, n_v = cvs_shape[-3], cvs_shape[-2]
+    if degree_u == 1 and n_u == 2:
+        return 0
+    if degree_v == 1 and n_v == 2:
+        return 1
+    return None
+
+
+def _dot(a, b):
+    """Σ over the leading coordinate axis: a, b (3, …) → (…)."""
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+def _floor(points):
+    """(…,) lower bound on |x| over the convex hull of ``points`` (…, k, 3): the smallest
+    projection on their mean direction (0 when the hull may hold the origin)."""
+    mean = points.mean(axis=-2)
+    unit = mean / np.maximum(np.sqrt(np.einsum("...d,...d->...", mean, mean)), _EPS)[..., None]
+    return np.maximum(np.einsum("...kd,...d->...k", points, unit).min(axis=-1), 0.0)
+
+
+def _max_norm(points):
+    """(…,) the largest |x| over ``points`` (…, k, 3) (0 for k = 0)."""
+    if points.shape[-2] == 0:
+        return np.zeros(points.shape[:-2])
+    return np.sqrt(np.einsum("...kd,...kd->...k", points, points).max(axis=-1))
+
+
+def _product_weights(p: int, q: int) -> np.ndarray:
+    """(p+1, q+1, p+q+1) W with (Σ_i a_i B_i^p)(Σ_j b_j B_j^q) = Σ_k (Σ_ij W_ijk a_i b_j) B_k^(p+q)."""
+    w = np.zeros((p + 1, q + 1, p + q + 1))
+    for i in range(p + 1):
+        for j in range(q + 1):
+            w[i, j, i + j] = comb(p, i) * comb(q, j) / comb(p + q, i + j)
+    return w
+
+
+class _Cells:
+    """The v-cells between ``breaks`` (C+1,) and bounds of the strip over each, (C,) arrays,
+    from the cells' Bézier nets ``nets`` (C, p+1, 6) (A's then B's coordinates). ``kinks``:
+    the breaks where the curves are only C⁰ (F' may jump there, so convexity does not carry
+    across them); ``piece`` (C,) numbers each cell's C¹ piece."""
+
+    def __init__(self, nets, breaks, p, kinks):
+        self.breaks = breaks
+        self.mids = 0.5 * (breaks[:-1] + breaks[1:])
+        self.piece = np.searchsorted(kinks, breaks[:-1], side="right")
+        self.mid_values = None              # A, A', A'', D, D', D'' at the mids (18, C), on first use
+        h = np.diff(breaks)
+        pa, pb = nets[..., :3], nets[..., 3:]
+        mid = np.array([comb(p, i) for i in range(p + 1)], dtype=np.float64) / 2.0 ** p
+        self.a_mid = np.einsum("i,cid->cd", mid, pa)                           # (C, 3)
+        self.b_mid = np.einsum("i,cid->cd", mid, pb)
+        # every strip point (1−t)A(v) + tB(v) lies within ρ of (1−t)A_mid + tB_mid
+        self.rho = np.maximum(_max_norm(pa - self.a_mid[..., None, :]), _max_norm(pb - self.b_mid[..., None, :]))
+        hh = h[:, None, None]
+        da, db = p * np.diff(pa, axis=-2) / hh, p * np.diff(pb, axis=-2) / hh   # S_v nets (C, p, 3)
+        dd = pb - pa
+        self.alpha = _floor(dd) ** 2                                           # |D|² from below
+        self.sigma = _floor(np.concatenate([da, db], axis=-2)) ** 2            # |S_v|² from below
+        # S_vv nets (C, p−1, 3) of A'' and B'' (none for p = 1: S_vv = 0 on a span)
+        self.a2, self.b2 = (p - 1) * np.diff(da, axis=-2) / hh, (p - 1) * np.diff(db, axis=-2) / hh
+        self.m_vv = _max_norm(np.concatenate([self.a2, self.b2], axis=-2))
+        self.m_dv = _max_norm(db - da)                                        # |D_v| from above
+        w = _product_weights(p, p - 1)                                        # D·S_v = (1−t)D·A' + tD·B'
+        self.beta = np.maximum(
+            np.abs(np.einsum("...id,...jd,ijk->...k", dd, da, w)).max(axis=-1),
+            np.abs(np.einsum("...id,...jd,ijk->...k", dd, db, w)).max(axis=-1))
+        self.collapsed = _max_norm(dd) == 0.0                                  # A = B on the whole cell
+        self.reach = self._convex_reach()
+
+    def _convex_reach(self):
+        """(C,) R*: F is convex on the cell for every query whose residual stays below R* on it.
+
+        With |r| <= R: F''/2 = c − b²/a >= σ − M_vv·R − (β + M_Dv·R)²/α (c = |S_v|² + S_vv·r,
+        b = D·S_v + D_v·r, a = |D|² >= α), decreasing in R; R* is its root (−1: never convex).
+        A collapsed cell (D = 0: b = 0, t free) needs only c > 0."""
+        alpha = np.where(self.collapsed, 1.0, self.alpha)
+        beta = np.where(self.collapsed, 0.0, self.beta)
+        m_dv = np.where(self.collapsed, 0.0, self.m_dv)
+        ok = (alpha > 1e-150) | self.collapsed          # |D| bounded away from 0 (or D = 0 throughout)
+        safe = np.where(ok, alpha, 1.0)
+        c0 = self.sigma - beta * beta / safe
+        b2 = self.m_vv + 2.0 * beta * m_dv / safe
+        a2 = m_dv * m_dv / safe
+        root = np.sqrt(b2 * b2 + 4.0 * a2 * np.maximum(c0, 0.0))
+        with np.errstate(divide="ignore"):
+            reach = np.where(b2 + root > 0.0, 2.0 * c0 / np.where(b2 + root > 0.0, b2 + root, 1.0), np.inf)
+        return np.where(ok & (c0 > 0.0), reach, -1.0)
+
+
+class RuledClosest:
+    """Closest-point search of N queries ``q`` (N, 3) on one ruled surface.
+
+    ``cv`` (2, n, 3) with the linear direction first; ``knots_t``/``knots`` and ``degree`` the linear and curved directions'
+    Maya knots, the curved one's degree. Parameters: t in the linear direction's domain,
+    v in the curved one's.
+    """
+
+    def __init__(self, cv, q, knots_t, knots, degree: int, iterations: int = 30):
+        self.q = q
+        self.qt = np.ascontiguousarray(q.T)                                    # (3, N)
+        self.kv = _prepare(knots, degree)
+        kt = _prepare(knots_t, 1)
+        self.tlo, self.tspan = kt.lo, kt.hi - kt.lo
+        self.vlo, self.vhi = self.kv.lo, self.kv.hi
+        self.p, self.iterations = int(degree), iterations
+        pts = np.concatenate([cv[..., 0, :, :], cv[..., 1, :, :]], axis=-1)     # (n, 6)
+        n_cv = pts.shape[-2]
+        # Power coefficients of A and B on every span: (6, S, p+1).
+        sp = _span_polys(self.kv)
+        self.span_breaks, self.inv_h, self.n_span = sp.breaks, sp.inv_h, len(sp.inv_h)
+        to_power = np.zeros((self.n_span, self.p + 1, n_cv))
+        for k in range(self.n_span):
+            to_power[k, :, sp.first[k]:sp.first[k] + self.p + 1] = sp.coeff[k]
+        planes = np.ascontiguousarray(pts.T)                                   # (6, n)
+        self.table = (planes @ to_power.reshape(-1, n_cv).T).reshape(6, -1, self.p + 1)
+        self.on_surface2 = (1e-11 * float(np.abs(cv).max(initial=0.0) + 1e-300)) ** 2
+        # Roundoff of |q|² − 2q·m + |m|² (m in the CVs' hull), and what it adds to a distance
+        # bound from above: |q − m| <= low + pad for the lower bound ``low`` of _mid_distance.
+        scale2 = float(np.einsum("nd,nd->n", q, q).max(initial=0.0)) + 3.0 * float(np.abs(cv).max(initial=0.0)) ** 2
+        self.slack2 = 1e-12 * scale2
+        self.pad = np.sqrt(2.0 * self.slack2) + 1e-12
+        # The curves are only C⁰ at a knot of multiplicity >= p (every break of a polyline).
+        k = np.asarray(knots, dtype=np.float64)
+        inner = self.span_breaks[1:-1]
+        self.kinks = inner[np.count_nonzero(k[None, :] == inner[:, None], axis=1) >= self.p]
+        self.knots, self.planes = knots, planes
+        # The cells of the bounds: each span cut into 8 (a linear span is flat: whole); for the
+        # queries those leave open, 4 and 16 times finer ones (built on first use).
+        self.cells = self._level(8 if self.p > 1 else 1)
+        self._finer = {}
+        self._mids = None
+
+    def finer(self, times: int) -> _Cells | None:
+        """The cells ``times`` finer than :attr:`cells` (None for a polyline: it has no finer)."""
+        if self.p == 1:
+            return None
+        if times not in self._finer:
+            self._finer[times] = self._level(8 * times)
+        return self._finer[times]
+
+    def _level(self, pieces: int) -> _Cells:
+        """The cells of each span cut into ``pieces``, with their bounds."""
+        breaks = _sample_params(self.knots, self.p, pieces)
+        m = _bezier_rows(self.kv, pieces)                                      # (C(p+1), n)
+        nets = np.moveaxis((self.planes @ m.T).reshape(6, len(breaks) - 1, self.p + 1), 0, -1)
+        return _Cells(nets, breaks, self.p, self.kinks)
+
+    # ---- evaluation
+    def evaluate(self, v, at=None):
+        """A, A', A'', D, D', D'' (each (3, n)) at clamped v (n,): Horner on each
+        parameter's span coefficients; or, given ``at`` = (level, cells (n,)) and v those
+        cells' middles, gathered from the values there (computed once per level)."""
+        if at is not None:
+            level, cells = at
+            if level.mid_values is None:
+                level.mid_values = np.concatenate(self.evaluate(level.mids))           # (18, C)
+            return tuple(np.take(level.mid_values, cells, axis=1).reshape(6, 3, -1))
+        span = np.searchsorted(self.span_breaks, v, side="right") - 1
+        span = np.minimum(np.maximum(span, 0), self.n_span - 1)
+        inv_h = self.inv_h[span]
+        x = (v - self.span_breaks[span]) * inv_h
+        coef = np.take(self.table, span, axis=1)                               # (6, n, p+1)
+        val = coef[:, :, self.p].copy()
+        d1 = np.zeros_like(val)
+        d2 = np.zeros_like(val)
+        for k in range(self.p - 1, -1, -1):
+            d2 = d2 * x + d1
+            d1 = d1 * x + val
+            val = val * x + coef[:, :, k]
+        d1 *= inv_h
+        d2 *= 2.0 * inv_h * inv_h
+        a, a1, a2 = val[:3], d1[:3], d2[:3]
+        return a, a1, a2, val[3:] - a, d1[3:] - a1, d2[3:] - a2
+
+    # Rows of a Newton state (K, n): one array, so that keeping some rows is one gather.
+    _V, _T, _F, _DD, _B, _G, _H, _SVSV = range(8)
+    _R, _D, _D1, _SV, _SVV = (slice(8 + 3 * i, 11 + 3 * i) for i in range(5))
+    _ROWS = 23
+
+    def _state(self, rows, v, at=None):
+        """What a Newton step needs at v (n,), as (K, n) rows (see ``_V`` …): t the closest
+        linear parameter in [0, 1], F = |r|², r = S − q, g = F'/2, h = F''/2 (where t is interior
+        the Schur complement c − b²/a, c = |S_v|² + S_vv·r, b = D·S_v + D_v·r, a = |D|²; else c),
+        and the partials D = S_t, D_v, S_v, S_vv."""
+        a, a1, a2, d, d1, d2 = self.evaluate(v, at)
+        out = np.empty((self._ROWS, len(v)))
+        out[self._V] = v
+        w = self.qt[:, rows] - a
+        dd = _dot(d, d)
+        live = dd > 1e-300
+        dd_safe = np.where(live, dd, 1.0)
+        t = np.clip(_dot(w, d) / dd_safe, 0.0, 1.0)
+        t[~live] = 0.0
+        r = out[self._R]
+        np.subtract(t * d, w, out=r)                                           # S − q
+        sv, svv = out[self._SV], out[self._SVV]
+        np.add(a1, t * d1, out=sv)
+        np.add(a2, t * d2, out=svv)
+        out[self._D], out[self._D1] = d, d1
+        svsv = _dot(sv, sv)
+        b = np.where(live & (t > 0.0) & (t < 1.0), _dot(d, sv) + _dot(d1, r), 0.0)
+        out[self._T], out[self._DD], out[self._B], out[self._SVSV] = t, dd_safe, b, svsv
+        out[self._G] = _dot(sv, r)
+        out[self._H] = svsv + _dot(svv, r) - b * b / dd_safe
+        out[self._F] = _dot(r, r)
+        return out
+
+    # ---- Newton
+    def newton(self, rows, v0, bounds=None, at=None):
+        """1-D Newton on F from v0 (n,) for query rows ``rows`` (rows may repeat), v kept in the
+        domain or, given ``bounds`` = (lo, hi) (n,) each, in each row's interval; ``at`` =
+        (level, cells (n,)) says v0 are those cells' middles (their values are at hand).
+
+        Returns (t (n,) in [0, 1], v (n,), pos (n, 3), F = dist² (n,), converged (n,) bool,
+        S_t (n, 3) = D, S_v (n, 3)): steps that would increase F are halved; a step below
+        1e-6 of the domain is taken on the second-order Taylor expansion at hand (a point and
+        partials off by ~step³ and ~step²)."""
+        span = self.vhi - self.vlo
+        tol, taylor = 1e-9 * span, 1e-6 * span
+        lo, hi = (self.vlo, self.vhi) if bounds is None else bounds
+
+        def clip(x, at):                # x within rows ``at``'s interval
+            return np.clip(x, lo, hi) if bounds is None else np.clip(x, lo[at], hi[at])
+
+        V, T, F, DD, B, G, H, SVSV = self._V, self._T, self._F, self._DD, self._B, self._G, self._H, self._SVSV
+        R, D, D1, SV, SVV = self._R, self._D, self._D1, self._SV, self._SVV
+        s = self._state(rows, clip(np.asarray(v0, dtype=np.float64), slice(None)), at)
+        out = s.copy()                                                         # (K, n) final states
+        converged = s[F] <= self.on_surface2
+        active = np.flatnonzero(~converged)
+        if len(active) < len(rows):
+            s = s[:, active]
+        for _ in range(self.iterations):
+            if not len(active):
+                break
+            g, h = s[G], s[H]
+            curved = h > 0.0
+            step = np.where(curved, g / np.where(curved, h, 1.0), g / np.maximum(s[SVSV], 1e-300))
+            small = curved & (np.abs(step) <= taylor)
+            if np.any(small):
+                k = np.flatnonzero(small)
+                sk = s if len(k) == len(active) else s[:, k]
+                dv = clip(sk[V] - step[k], active[k]) - sk[V]
+                dt = np.clip(sk[T] - sk[B] * dv / sk[DD], 0.0, 1.0) - sk[T]
+                d, d1, sv, svv = sk[D], sk[D1], sk[SV], sk[SVV]
+                res = sk[R] + d * dt + sv * dv + 0.5 * svv * dv * dv + d1 * dt * dv
+                f = _dot(res, res)
+                take = f <= sk[F] + 1e-13 * (1.0 + sk[F])
+                new = sk[:, take]
+                new[V] += dv[take]
+                new[T] += dt[take]
+                new[F] = f[take]
+                new[R] = res[:, take]
+                new[D] = (d + d1 * dv)[:, take]
+                new[SV] = (sv + svv * dv + d1 * dt)[:, take]
+                out[:, active[k[take]]] = new
+                out[:, active[k[~take]]] = sk[:, ~take]                  # (converged where they are)
+                converged[active[k]] = True
+                if len(k) == len(active):
+                    active = active[:0]
+                    break
+                keep = np.flatnonzero(~small)
+                active, s, step = active[keep], s[:, keep], step[keep]
+            # line search: the full step, halved where it does not lower F
+            trying = np.arange(len(active))
+            new = None
+            for _halving in range(40):
+                cand = clip(s[V, trying] - step[trying], active[trying])
+                c = self._state(rows[active[trying]], cand)
+                better = c[F] <= s[F, trying] + 1e-13 * (1.0 + s[F, trying])
+                if new is None and better.all():
+                    new, trying = c, trying[:0]
+                    break
+                if new is None:
+                    new = s.copy()
+                new[:, trying[better]] = c[:, better]
+                trying = trying[~better]
+                if not len(trying):
+                    break
+                step[trying] *= 0.5
+            done = (np.abs(new[V] - s[V]) <= tol) | (new[F] <= self.on_surface2)
+            done[trying] = True                                  # no lower F along the step: stuck
+            if np.any(done):
+                out[:, active[done]] = new[:, done]
+                converged[active[done]] = True
+                keep = np.flatnonzero(~done)
+                active, s = active[keep], new[:, keep]
+            else:
+                s = new
+        if len(active):
+            out[:, active] = s
+        pos = out[R] + self.qt[:, rows]
+        return out[T], out[V], pos.T, out[F], converged, out[D].T, out[SV].T
+
+    # ---- the certificate
+    def _mid_distance(self, rows, level=None):
+        """(n, C) lower bounds on the distance from queries ``rows`` to the mid segment of each
+        cell of ``level`` (default: the coarse cells), roundoff allowed for. Cached for all rows
+        on the coarse cells (the start and the certificate both ask)."""
+        everyone = level is None and len(rows) == len(self.q)
+        if everyone and self._mids is not None:
+            return self._mids
+        level = self.cells if level is None else level
+        q = self.q[rows]
+        am, bm = level.a_mid, level.b_mid                                      # (C, 3)
+        dm = bm - am
+        qq, aa = np.einsum("nd,nd->n", q, q), np.einsum("cd,cd->c", am, am)
+        wd = q @ dm.T
+        wd -= np.einsum("cd,cd->c", am, dm)                                    # (q − A)·D, (n, C)
+        d2 = q @ am.T                                                          # |q − A|² (below)
+        d2 *= -2.0
+        d2 += qq[:, None]
+        d2 += aa
+        dd = np.einsum("cd,cd->c", dm, dm)
+        t = wd / np.maximum(dd, 1e-300)
+        np.clip(t, 0.0, 1.0, out=t)
+        # |w − tD|² = |w|² − t(2 w·D − t|D|²), less the cancellation's roundoff (all in place)
+        wd *= 2.0
+        np.subtract(wd, t * dd, out=wd)
+        wd *= t
+        d2 -= wd
+        d2 -= self.slack2
+        out = np.sqrt(np.maximum(d2, 0.0, out=d2), out=d2)
+        if everyone:
+            self._mids = out
+        return out
+
+    def _curvature_floor(self, level, rows, cells, low):
+        """(P,) lower bound on F''/2 over the cell for (query row, cell) pairs (−inf where |D| may
+        vanish), sharper than the reach: S_vv·r >= κ − M_vv·ρ in c, with r = (S − M(t)) +
+        (M(t) − q), M(t) the mid segment and |S − M(t)| <= ρ; κ the least Bernstein coefficient
+        (in t, over the S_vv net i) of [(1−t)A''_i + tB''_i]·[(1−t)(A_mid − q) + t(B_mid − q)],
+        exact in q. ``low`` (P,) is the lower bound on |q − mid segment|."""
+        cl = level
+        q = self.q[rows]
+        ea, eb = cl.a_mid[cells] - q, cl.b_mid[cells] - q                       # (P, 3)
+        a2, b2 = cl.a2[cells], cl.b2[cells]                                     # (P, p−1, 3)
+        if a2.shape[1]:
+            kappa = np.minimum(np.minimum(np.einsum("pid,pd->pi", a2, ea), np.einsum("pid,pd->pi", b2, eb)),
+                               0.5 * (np.einsum("pid,pd->pi", a2, eb) + np.einsum("pid,pd->pi", b2, ea))).min(axis=1)
+        else:
+            kappa = np.zeros(len(rows))
+        rho = cl.rho[cells]
+        big_r = low * (1.0 + 1e-12) + self.pad + rho                         # |r| on the cell, from above
+        curv = cl.sigma[cells] + kappa - cl.m_vv[cells] * rho
+        collapsed = cl.collapsed[cells]
+        alpha = cl.alpha[cells]
+        ok = (alpha > 1e-150) | collapsed
+        bmax = np.where(collapsed, 0.0, cl.beta[cells] + cl.m_dv[cells] * big_r)
+        schur = bmax * bmax / np.where(ok & ~collapsed, alpha, 1.0)
+        floor = curv - schur * (1.0 + 1e-9) - 1e-12 * (1.0 + np.abs(curv))    # roundoff allowance
+        return np.where(ok, floor, -np.inf)
+
+    @staticmethod
+    def _cell_of(level, v):
+        """(n,) the cell of ``level`` holding each v (the right one on a break)."""
+        b = level.breaks
+        return np.minimum(np.maximum(np.searchsorted(b, v, side="right") - 1, 0), len(b) - 2)
+
+    def certify(self, rows, v, f, converged):
+        """(n,) bool: the results (v, F = dist²) of queries ``rows`` are global minima (see the
+        module docstring); on-surface results (F ~ 0) always are."""
+        ok = f <= self.on_surface2
+        check = np.flatnonzero(converged & ~ok)
+        if not len(check):
+            return ok
+        r = rows[check]
+        low = self._mid_distance(rows) if len(rows) == len(self.q) else self._mid_distance(r)
+        if len(check) < len(low):
+            low = low[check]
+        rho, reach = self.cells.rho, self.cells.reach                         # (C,)
+        dist = np.sqrt(f[check])
+        # near: the cell's lower bound |q − mid| − ρ comes below the result; convex: the
+        # residual bound |q − mid| + ρ (+ roundoff) stays below the cell's reach
+        near = low < (dist * (1.0 + 1e-12) + 1e-12)[:, None] + rho
+        near[np.arange(len(check)), self._cell_of(self.cells, v[check])] = True
+        bad = low * (1.0 + 1e-12) >= reach - rho - self.pad                    # (residual bound >= reach)
+        bad &= near
+        if np.any(bad):
+            k, c = np.nonzero(bad)
+            sure = self._curvature_floor(self.cells, r[k], c, low[k, c]) > 0.0
+            bad[k[sure], c[sure]] = False
+        good = ~bad.any(axis=1)
+        # the near cells must be one run of cells (it holds the result's) inside one C¹ piece
+        c = near.shape[1]
+        first = np.argmax(near, axis=1)
+        last = c - 1 - np.argmax(near[:, ::-1], axis=1)
+        piece = self.cells.piece
+        good &= (np.count_nonzero(near, axis=1) == last - first + 1) & (piece[first] == piece[last])
+        ok[check] = good
+        return ok
+
+    # ---- searches
+    def global_search(self, rows):
+        """Newton from the middle of the cell whose mid segment comes nearest, for queries
+        ``rows``: (t, v, pos, F, certified, S_t, S_v) as :meth:`newton`."""
+        best = np.argmin(self._mid_distance(rows), axis=1)
+        out = self.newton(rows, self.cells.mids[best], at=(self.cells, best))
+        out = list(out[:4]) + [self.certify(rows, out[1], out[3], out[4])] + list(out[5:])
+        for times in (1, 4, 16):                       # the cell searches, coarse to fine
+            redo = np.flatnonzero(~out[4])
+            level = self.cells if times == 1 else self.finer(times)
+            if not len(redo) or level is None:
+                break
+            sub = self.cell_search(level, rows[redo], out[1][redo], out[3][redo])
+            better = sub[3] < out[3][redo]
+            for k in (0, 1, 2, 3, 5, 6):
+                out[k][redo[better]] = sub[k][better]
+            out[4][redo] = sub[4]
+        return tuple(out)
+
+    def cell_search(self, level, rows, v, f):
+        """For queries ``rows`` whose result (v, F = dist² ``f``) the certificate left open: the
+        minimum over every cell of ``level`` that may hold a closer point, each by Newton kept
+        inside the cell. A cell's minimum is exact where F is convex on it; elsewhere
+        F >= F(v*) − |m|·h² on the cell (v* its constrained minimum, m < 0 the floor of F''/2,
+        h its width), which rules it out when that stays above the best. Returns (t, v, pos, F,
+        certified, S_t, S_v) for ``rows``, the best of the cells (``certified`` where every
+        cell is settled)."""
+        low = self._mid_distance(rows, level)
+        near = low < (np.sqrt(f) * (1.0 + 1e-12) + 1e-12)[:, None] + level.rho
+        near[np.arange(len(rows)), self._cell_of(level, v)] = True              # the result's own
+        k, c = np.nonzero(near)                                                 # row by row
+        lo, hi = level.breaks[c], level.breaks[c + 1]
+        t, v, pos, fc, conv, s_t, s_v = self.newton(rows[k], level.mids[c], bounds=(lo, hi), at=(level, c))
+        floor = self._curvature_floor(level, rows[k], c, low[k, c])
+        lower = np.where(floor > 0.0, fc, fc - np.maximum(-floor, 0.0) * (hi - lo) ** 2)
+        lower[~conv] = -np.inf
+        order = np.lexsort((fc, k))                                             # each row's best first
+        starts = np.flatnonzero(np.r_[True, k[order][1:] != k[order][:-1]])
+        best = order[starts]                                                    # (n,) pair per row
+        settled = (floor > 0.0) & conv | (lower >= fc[best][k] * (1.0 - 1e-12))
+        certified = np.logical_and.reduceat(settled[order], starts)
+        return t[best], v[best], pos[best], fc[best], certified, s_t[best], s_v[best]
+
+    def warm_search(self, rows, v0):
+        """Newton from guesses v0 (n,); the rows it does not certify get :meth:`global_search`
+        (kept where closer). Returns as :meth:`global_search`."""
+        out = list(self.newton(rows, v0))
+        certified = self.certify(rows, out[1], out[3], out[4])
+        redo = np.flatnonzero(~certified)
+        if len(redo):
+            sub = self.global_search(rows[redo])
+            better = sub[3] < out[3][redo]
+            pick = better | sub[4]                     # a certified global result always wins
+            for k, x in zip((0, 1, 2, 3, 5, 6), sub[:4] + sub[5:]):
+                out[k][redo[pick]] = x[pick]
+            certified[redo] = sub[4]
+        return tuple(out[:4]) + (certified,) + tuple(out[5:])
+
+
+def solve_ruled(cv, q, knots_u, knots_v, degree_u: int, degree_v: int, direction: int, samples_per_span: int,
+                iterations: int, guess=None):
+    """Closest points of queries q (N, 3) on a ruled surface (``direction`` from
+    :func:`ruled_direction`; ``cv`` (n_u, n_v, 3)): (u, v, pos (N, 3),
+    dist² (N,), partials (2, N, 3) = S_u, S_v). ``guess`` = (u0, v0) (N,) each or None.
+    The queries the 1-D certificate leaves open get the general search of
+    :class:`autorig.math.nurbs._SurfaceQueries` (its result kept where closer)."""
+    if direction == 1:                       # make the linear direction the first
+        rows_cv = np.swapaxes(cv, -3, -2)
+        knots_t, knots, degree = knots_v, knots_u, degree_u
+    else:
+        rows_cv, knots_t, knots, degree = cv, knots_u, knots_v, degree_v
+    search = RuledClosest(rows_cv, q, knots_t, knots, degree)
+    everyone = np.arange(len(q))
+    if guess is None:
+        t, w, pos, f, certified, s_t, s_w = search.global_search(everyone)
+    else:
+        t, w, pos, f, certified, s_t, s_w = search.warm_search(everyone, guess[1 - direction])
+    lin = search.tlo + t * search.tspan
+    s_t = s_t / search.tspan
+    u, v = (lin, w) if direction == 0 else (w, lin)
+    part = np.stack([s_t, s_w]) if direction == 0 else np.stack([s_w, s_t])
+    open_rows = np.flatnonzero(~certified)
+    if len(open_rows):
+        general = _SurfaceQueries(cv, None, q[open_rows], knots_u, knots_v, degree_u, degree_v, False, False,
+                                  samples_per_span, iterations)
+        gu, gv, gpos, gf, gpart = general.full_search(np.arange(len(open_rows)))
+        better = gf < f[open_rows]
+        take = open_rows[better]
+        u[take], v[take], pos[take], f[take] = gu[better], gv[better], gpos[better], gf[better]
+        part[:, take] = gpart[:, better]
+    return u, v, pos, f, part

@@ -1,0 +1,108 @@
+"""The closest-point grid's pruning bounds, checked against brute force.
+
+Each built cell keeps c* (the mesh point nearest its center) and, per candidate triangle, the
+tangent plane of its distance function at the center; candidates that no point of the cell
+can be closest to are dropped when the cell is built. Every bound must hold for every point of
+the cell: sampled densely here (corners and faces of the cube too), on meshes whose cells lie
+on, near and far from the surface.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from autorig.graph.data import MeshData
+from autorig.math.triangles import triangle_distance2
+
+
+def sphere(subdivisions=2):
+    import trimesh
+    m = trimesh.creation.icosphere(subdivisions=subdivisions)
+    return MeshData(np.asarray(m.vertices), np.asarray(m.faces))
+
+
+def soup(rng, n_tri=120):
+    centers = rng.uniform(-1, 1, (n_tri, 1, 3))
+    verts = (centers + rng.normal(size=(n_tri, 3, 3)) * rng.uniform(0.05, 0.5, (n_tri, 1, 1))).reshape(-1, 3)
+    return MeshData(verts, np.arange(3 * n_tri).reshape(-1, 3))
+
+
+def all_distances(mesh, p):
+    """(n, T) distance of every point to every triangle (the kernel, all pairs)."""
+    n, t = len(p), len(mesh.faces)
+    d2 = triangle_distance2(mesh._triangles, np.tile(np.arange(t), n), [np.repeat(p[:, i], t) for i in range(3)])
+    return np.sqrt(d2).reshape(n, t)
+
+
+def cell_samples(grid, slot, rng, per_cell=40):
+    """Points of the cells ``slot``: random ones plus the cube's corners and face centers."""
+    half = 0.5 * grid.cell
+    unit = np.concatenate([rng.uniform(-1, 1, (per_cell, 3)),
+                           np.array(np.meshgrid(*[[-1, 1]] * 3)).reshape(3, -1).T,
+                           np.concatenate([np.eye(3), -np.eye(3)])])
+    centers = grid.center[:, slot].T                                     # (cells, 3)
+    return (centers[:, None] + unit[None] * half * (1 - 1e-9)).reshape(-1, 3), len(unit)
+
+
+@pytest.mark.parametrize("make, spread", [(lambda rng: sphere(2), 1.4), (soup, 1.5)])
+def test_every_bound_holds_at_every_point_of_built_cells(make, spread):
+    rng = np.random.default_rng(11)
+    mesh = make(rng)
+    q = rng.uniform(-spread, spread, (600, 3))
+    mesh.closest_point(np.repeat(q, 2, axis=0))                          # each cell reused: built
+    grid = mesh._grid
+    slot = grid.lookup(q)
+    slot = np.unique(slot[slot >= 0])
+    assert len(slot) > 100
+    p, per = cell_samples(grid, slot, rng)
+    d = all_distances(mesh, p)                                           # (points, T)
+    nearest = d.min(axis=1)
+    owner = np.repeat(slot, per)
+    # c* is on the mesh: an upper bound of the distance from every point
+    cstar = grid.nearest[:, owner].T
+    assert np.all(np.linalg.norm(p - cstar, axis=1) >= nearest - 1e-12)
+    for i, s in enumerate(slot):
+        rows = slice(i * per, (i + 1) * per)
+        run = slice(grid.start[s], grid.start[s] + grid.count[s])
+        faces = grid.faces[run]
+        # the closest triangle of every point is a candidate of its cell (pruning dropped no winner)
+        winners = d[rows].argmin(axis=1)
+        best = d[rows][np.arange(per), winners]
+        assert np.all(np.min(d[rows][:, faces], axis=1) <= best + 1e-12)
+        # each candidate's tangent plane never exceeds its distance
+        gap = p[rows] - grid.center[:, s]
+        lower = grid.plane[0, run][None] + gap @ grid.plane[1:, run]
+        assert np.all(lower <= d[rows][:, faces] + 1e-12)
+
+
+def test_cells_far_from_the_surface_keep_few_candidates_and_answer_exactly():
+    # Points a fifth of the radius off a sphere: the build-time pruning leaves two or three
+    # candidates per cell, and the answers equal the brute force's.
+    rng = np.random.default_rng(12)
+    mesh = sphere(3)
+    d = rng.normal(size=(3000, 3))
+    q = d / np.linalg.norm(d, axis=-1, keepdims=True) * rng.uniform(0.8, 1.2, (3000, 1))
+    first = mesh.closest_point(q)                                        # k-d tree: cells seen
+    second = mesh.closest_point(q)                                       # cells built, grid answers
+    grid = mesh._grid
+    slot = grid.lookup(q)
+    assert np.all(slot >= 0) and grid.count[slot].mean() < 4.5
+    expect = all_distances(mesh, q).min(axis=1)
+    for r in (first, second):
+        np.testing.assert_allclose(np.linalg.norm(r["position"] - q, axis=1), expect, rtol=0, atol=1e-12)
+    for key in first:
+        np.testing.assert_array_equal(first[key], second[key])
+
+
+def test_points_in_one_cell_in_any_order_give_the_same_answers():
+    # the grid sorts points by cell internally: the answers follow the input order
+    rng = np.random.default_rng(13)
+    mesh = sphere(2)
+    q = rng.normal(size=(500, 3))
+    mesh.closest_point(np.repeat(q, 2, axis=0))
+    r = mesh.closest_point(q)
+    perm = rng.permutation(len(q))
+    rp = mesh.closest_point(q[perm])
+    for key in r:
+        np.testing.assert_array_equal(rp[key], r[key][perm])

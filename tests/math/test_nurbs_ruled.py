@@ -1,0 +1,205 @@
+"""Closest point on a ruled surface (autorig.math.nurbs_closest): the 1-D solve and its
+certificate against independent brute force (dense sampling of ``surface_point``) and
+``surface_derivatives``."""
+
+import numpy as np
+import pytest
+
+from autorig.math import nurbs as nb
+from autorig.math import nurbs_closest as nc
+
+
+def _spine(n=7, wave=0.5):
+    x = np.linspace(0, 6, n)
+    return np.stack([x, wave * np.sin(1.7 * x), 0.2 * np.cos(x)], -1)
+
+
+def _ribbon():
+    """The biped's ribbon: degree 1 × 3, 2 rows of 7 CVs."""
+    s = _spine()
+    return np.stack([s - [0, 0, 0.5], s + [0, 0, 0.5]]), nb.uniform_maya_knots(2, 1), nb.uniform_maya_knots(7, 3), 1, 3
+
+
+def _transposed():
+    """The ribbon stored the other way round: degree 3 × 1 (the linear direction is v), with
+    a twist (the rows are not parallel) and a non-unit linear domain."""
+    s = _spine()
+    twist = np.stack([np.zeros(7), 0.4 * np.sin(np.linspace(0, 3, 7)), 0.5 * np.cos(np.linspace(0, 3, 7))], -1)
+    cvs = np.stack([s - twist, s + twist], axis=1)                                     # (7, 2, 3)
+    return cvs, nb.uniform_maya_knots(7, 3), np.array([0.0, 2.5]), 3, 1
+
+
+def _u_shape():
+    """A strongly curved strip (a U-shaped trough of quadratic spans): queries inside the U
+    are nearly equidistant from much of it (the certificate must give way to the general search)."""
+    ang = np.linspace(-0.2, np.pi + 0.2, 8)
+    arc = np.stack([np.cos(ang), -np.sin(ang), np.zeros(8)], -1)
+    return np.stack([arc, arc + [0, 0, 2.0]]), nb.uniform_maya_knots(2, 1), nb.uniform_maya_knots(8, 2), 1, 2
+
+
+def _collapsed():
+    """A strip whose rows meet at both ends (a lens: |D| = 0 at the corners) and are equal on
+    the first span (A = B there), with a zero-length span (a repeated interior knot)."""
+    s = _spine(7, 0.3)
+    off = np.array([0, 0, 1.0]) * np.array([0, 0, 0, 0.6, 0.8, 0.5, 0])[:, None]
+    kv = np.array([0, 0, 0, 1, 2, 2, 3, 3, 3], dtype=float)                             # 7 CVs, spans 0-1, 1-2, 2-3
+    return np.stack([s - off, s + off]), nb.uniform_maya_knots(2, 1), kv, 1, 3
+
+
+def _bilinear():
+    """Degree 1 in both directions (2 × 5 CVs): a ruled polyline strip."""
+    s = _spine(5, 0.6)
+    return np.stack([s, s + [0.2, 0.3, 1.0]]), nb.uniform_maya_knots(2, 1), nb.uniform_maya_knots(5, 1), 1, 1
+
+
+SURFACES = [_ribbon, _transposed, _u_shape, _collapsed, _bilinear]
+
+
+def _dense_points(cvs, ku, kv, du, dv, n=401):
+    (ulo, uhi), (vlo, vhi) = nb.knot_domain(ku, du), nb.knot_domain(kv, dv)
+    gu, gv = np.meshgrid(np.linspace(ulo, uhi, n), np.linspace(vlo, vhi, n), indexing="ij")
+    return nb.surface_point(cvs, ku, kv, du, dv, gu.ravel(), gv.ravel())
+
+
+def _brute(points, q):
+    d2 = np.sum(points * points, -1)[None] - 2 * q @ points.T + np.sum(q * q, -1)[:, None]
+    return np.sqrt(np.maximum(d2.min(-1), 0.0))
+
+
+def _queries(cvs, ku, kv, du, dv, rng, n=600):
+    """On the surface (interior, edges, corners), near it, and far off it."""
+    (ulo, uhi), (vlo, vhi) = nb.knot_domain(ku, du), nb.knot_domain(kv, dv)
+    u, v = rng.uniform(ulo, uhi, n // 3), rng.uniform(vlo, vhi, n // 3)
+    u[:20], v[20:40] = ulo, vhi
+    u[40:50], v[40:50] = uhi, vlo                                                       # a corner
+    on = nb.surface_point(cvs, ku, kv, du, dv, u, v)
+    near = on + rng.normal(scale=0.05, size=on.shape)
+    lo, hi = cvs.reshape(-1, 3).min(0), cvs.reshape(-1, 3).max(0)
+    far = rng.uniform(lo - 2.0, hi + 2.0, size=(n - 2 * len(on), 3))
+    return np.concatenate([on, near, far]), len(on)
+
+
+def test_ruled_direction_is_chosen_from_the_data():
+    assert nc.ruled_direction((2, 7, 3), 1, 3, None, False, False) == 0
+    assert nc.ruled_direction((7, 2, 3), 3, 1, None, False, False) == 1
+    assert nc.ruled_direction((3, 7, 3), 1, 3, None, False, False) is None         # 2 strips
+    assert nc.ruled_direction((2, 7, 3), 1, 3, np.ones((2, 7)), False, False) is None   # rational
+    assert nc.ruled_direction((2, 7, 3), 1, 3, None, False, True) is None            # periodic
+    assert nc.ruled_direction((10, 2, 7, 3), 1, 3, None, False, False) is None       # animated
+
+
+@pytest.mark.parametrize("make", SURFACES)
+def test_ruled_closest_point_vs_brute_force(make):
+    """Global, exact and finite on every kind of ruled surface, for on-, near- and off-surface
+    queries, from the global search and from good and bad guesses; partials as evaluated."""
+    cvs, ku, kv, du, dv = make()
+    rng = np.random.default_rng(3)
+    q, n_on = _queries(cvs, ku, kv, du, dv, rng)
+    brute = _brute(_dense_points(cvs, ku, kv, du, dv), q)
+    (ulo, uhi), (vlo, vhi) = nb.knot_domain(ku, du), nb.knot_domain(kv, dv)
+    guesses = (None, (np.full(len(q), ulo), np.full(len(q), vhi)),
+               (rng.uniform(ulo, uhi, len(q)), rng.uniform(vlo, vhi, len(q))))
+    for guess in guesses:
+        u, v, pos, dist, s_u, s_v = nb.closest_point_on_surface(cvs, ku, kv, du, dv, q, guess=guess, partials=True)
+        for x in (u, v, pos, dist, s_u, s_v):
+            assert np.all(np.isfinite(x))
+        assert np.all(dist <= brute + 1e-9)
+        assert np.all(dist[:n_on] < 1e-9)
+        np.testing.assert_allclose(pos, nb.surface_point(cvs, ku, kv, du, dv, u, v), atol=1e-12)
+        np.testing.assert_allclose(dist, np.linalg.norm(pos - q, axis=-1), atol=1e-12)
+        d = nb.surface_derivatives(cvs, ku, kv, du, dv, u, v, 1)
+        scale = np.abs(d[1, 0]).max() + np.abs(d[0, 1]).max()
+        np.testing.assert_allclose(s_u, d[1, 0], atol=1e-8 * scale)
+        np.testing.assert_allclose(s_v, d[0, 1], atol=1e-8 * scale)
+        assert np.all((u >= ulo) & (u <= uhi) & (v >= vlo) & (v <= vhi))
+
+
+@pytest.mark.parametrize("make", SURFACES)
+def test_certified_results_are_global_and_stationary(make):
+    """What the 1-D certificate accepts (without the general search behind it) is never
+    farther than brute force, and an interior result is stationary (residual ⟂ S_u, S_v)."""
+    cvs, ku, kv, du, dv = make()
+    direction = nc.ruled_direction(cvs.shape, du, dv, None, False, False)
+    rows_cv = cvs if direction == 0 else np.swapaxes(cvs, 0, 1)
+    knots_t, knots, degree = (ku, kv, dv) if direction == 0 else (kv, ku, du)
+    rng = np.random.default_rng(8)
+    q, _ = _queries(cvs, ku, kv, du, dv, rng, 900)
+    search = nc.RuledClosest(rows_cv, q, knots_t, knots, degree)
+    t, w, pos, f, certified, s_t, s_w = search.global_search(np.arange(len(q)))
+    assert certified.mean() > 0.3                    # the certificate decides most queries
+    brute = _brute(_dense_points(cvs, ku, kv, du, dv), q)
+    assert np.all(np.sqrt(f[certified]) <= brute[certified] + 1e-9)
+    lin = search.tlo + t * search.tspan
+    u, v = (lin, w) if direction == 0 else (w, lin)
+    np.testing.assert_allclose(pos, nb.surface_point(cvs, ku, kv, du, dv, u, v), atol=1e-12)
+    d = nb.surface_derivatives(cvs, ku, kv, du, dv, u, v, 1)
+    r = pos - q
+    scale = 1.0 + np.linalg.norm(r, axis=-1)
+    inner_t = certified & (t > 1e-9) & (t < 1 - 1e-9)
+    # (at a span break of a polyline F has a kink: a minimum there need not be stationary)
+    on_break = np.min(np.abs(w[:, None] - nb.span_breaks(knots, degree)[None]), axis=1) < 1e-9
+    inner_w = certified & ~on_break
+    lin_d, curve_d = (d[1, 0], d[0, 1]) if direction == 0 else (d[0, 1], d[1, 0])
+    np.testing.assert_allclose(np.sum(r * lin_d, -1)[inner_t] / scale[inner_t], 0, atol=1e-8)
+    np.testing.assert_allclose(np.sum(r * curve_d, -1)[inner_w] / scale[inner_w], 0, atol=1e-8)
+
+
+@pytest.mark.parametrize("make", SURFACES)
+def test_cell_bounds_hold_on_dense_samples(make):
+    """Per cell (coarse and fine): every strip point lies within ρ of the mid segment (same t);
+    and where the reach or the curvature floor says F is convex for a query, F''/2 sampled
+    densely over the cell (from the curves' derivatives, with the closest t per v) is positive
+    and never below the floor."""
+    cvs, ku, kv, du, dv = make()
+    direction = nc.ruled_direction(cvs.shape, du, dv, None, False, False)
+    rows_cv = cvs if direction == 0 else np.swapaxes(cvs, 0, 1)
+    knots_t, knots, degree = (ku, kv, dv) if direction == 0 else (kv, ku, du)
+    rng = np.random.default_rng(2)
+    lo, hi = cvs.reshape(-1, 3).min(0), cvs.reshape(-1, 3).max(0)
+    q = rng.uniform(lo - 0.5, hi + 0.5, size=(60, 3))
+    search = nc.RuledClosest(rows_cv, q, knots_t, knots, degree)
+    tt = np.linspace(0, 1, 11)
+    checked = 0
+    for cells in (search.cells, search.finer(4)):
+        if cells is None:                                      # (degree 1: no finer level)
+            continue
+        low = search._mid_distance(np.arange(len(q)), cells)
+        for c in range(len(cells.breaks) - 1):
+            # (S_vv jumps at a span break: sample the cell's own side of its end)
+            vs = np.linspace(cells.breaks[c], cells.breaks[c + 1] - 1e-9, 41)
+            a = nb.curve_derivatives(rows_cv[0], knots, degree, vs, 2)
+            b = nb.curve_derivatives(rows_cv[1], knots, degree, vs, 2)
+            strip = (1 - tt)[:, None, None] * a[0] + tt[:, None, None] * b[0]           # (t, v, 3)
+            mid = (1 - tt)[:, None] * cells.a_mid[c] + tt[:, None] * cells.b_mid[c]
+            assert np.all(np.linalg.norm(strip - mid[:, None], axis=-1) <= cells.rho[c] + 1e-12)
+            d, dv_, dvv = b[0] - a[0], b[1] - a[1], b[2] - a[2]
+            floor = search._curvature_floor(cells, np.arange(len(q)), np.full(len(q), c), low[:, c])
+            for k in np.flatnonzero((low[:, c] + cells.rho[c] < cells.reach[c]) | (floor > 0)):
+                w = q[k] - a[0]
+                dd = np.sum(d * d, -1)
+                t = np.clip(np.sum(w * d, -1) / np.maximum(dd, 1e-300), 0, 1)
+                inner = (t > 0) & (t < 1) & (dd > 1e-300)
+                r = t[:, None] * d - w
+                sv, svv = a[1] + t[:, None] * dv_, a[2] + t[:, None] * dvv
+                cc = np.sum(sv * sv, -1) + np.sum(svv * r, -1)
+                bb = np.sum(d * sv, -1) + np.sum(dv_ * r, -1)
+                h = cc - np.where(inner, bb * bb / np.maximum(dd, 1e-300), 0.0)
+                assert np.all(h > 0)
+                assert np.all(h >= floor[k] - 1e-12)            # the floor is a lower bound
+                checked += 1
+    assert checked > 0
+
+
+def test_far_from_the_origin_the_answer_moves_with_the_surface():
+    """The bounds allow for the roundoff of |q|² − 2q·m + |m|²: a ribbon and its queries moved
+    1,000s of units away give the same distances (to roundoff) and never lose to brute force."""
+    cvs, ku, kv, du, dv = _ribbon()
+    rng = np.random.default_rng(12)
+    q, _ = _queries(cvs, ku, kv, du, dv, rng, 600)
+    _, _, _, d0 = nb.closest_point_on_surface(cvs, ku, kv, du, dv, q)
+    shift = np.array([3.0e3, -2.0e3, 1.5e3])
+    u, v, pos, d1 = nb.closest_point_on_surface(cvs + shift, ku, kv, du, dv, q + shift)
+    # (a point within 1e-11 of the coordinate scale, here ~4e-8, counts as on the surface)
+    np.testing.assert_allclose(d1, d0, atol=5e-8)
+    assert np.all(d1 <= _brute(_dense_points(cvs + shift, ku, kv, du, dv), q + shift) + 5e-8)
+    np.testing.assert_allclose(pos, nb.surface_point(cvs + shift, ku, kv, du, dv, u, v), atol=1e-9)
