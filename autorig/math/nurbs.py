@@ -1386,6 +1386,11 @@ class FramedArcLength:
     - ``length`` (F,): the total length. Per frame, the queries first find their span from
       the span lengths (S + 1 running sums), so nothing per frame is built or searched on
       the spans that do not move.
+
+    Accuracy (arc length at the result against a dense quadrature, relative to the length;
+    tests/math/test_nurbs.py): ~1e-12 on curves whose spans do not move; with moving spans
+    the per-frame table's quadrature error of their lengths (typically 1e-10..1e-8, up to
+    ~1e-6 on wiggly spans and ~1e-4 near cusps), as the per-frame table path — never worse.
     """
 
     def __init__(self, cvs, knots, degree: int, span_planes=None):
@@ -2495,13 +2500,16 @@ def interpolate_strided(samples, stride: int, count: int) -> np.ndarray:
     last sample): warm-start parameters for the frames between a few solved ones. Exact for
     linear motion; error ~stride³ for smooth motion (linear interpolation's: ~stride²)."""
     samples = np.asarray(samples, dtype=np.float64)
-    f = np.arange(count)
     last = len(samples) - 1
-    i = np.minimum(f // stride, last)
-    t = np.where(f // stride < last, (f - i * stride) / stride, 0.0)
-    ext = np.concatenate([[2.0 * samples[0] - samples[1]], samples, 2 * [2.0 * samples[-1] - samples[-2]]])
-    p0, p1, p2, p3 = ext[i], ext[i + 1], ext[i + 2], ext[i + 3]
-    return p1 + 0.5 * t * ((p2 - p0) + t * ((2.0 * p0 - 5.0 * p1 + 4.0 * p2 - p3) + t * (3.0 * (p1 - p2) + p3 - p0)))
+    ext = np.concatenate([[2.0 * samples[0] - samples[1]], samples, [2.0 * samples[-1] - samples[-2]]])
+    p0, p1, p2, p3 = (ext[k:k + last, None] for k in range(4))                 # (S−1, 1): segment by segment
+    t = np.arange(stride) / stride                                             # each segment's frames
+    inner = p1 + 0.5 * t * ((p2 - p0) + t * ((2.0 * p0 - 5.0 * p1 + 4.0 * p2 - p3) + t * (3.0 * (p1 - p2) + p3 - p0)))
+    out = np.empty(count)
+    k = min(count, last * stride)
+    out[:k] = inner.reshape(-1)[:k]
+    out[k:] = samples[-1]
+    return out
 
 
 def closest_point_on_surface(cvs, knots_u, knots_v, degree_u: int, degree_v: int, points,
@@ -2546,7 +2554,10 @@ def closest_point_on_surface(cvs, knots_u, knots_v, degree_u: int, degree_v: int
     A constant ruled surface (polynomial, open, degree 1 with 2 CVs in one direction: the
     ribbon) takes :mod:`autorig.math.nurbs_closest` first: the closest linear parameter in
     closed form, 1-D Newton in the other and convexity certificates; only the queries they
-    cannot settle get the search above.
+    cannot settle get the search above. An animated one (a skinned ribbon, one CV set per
+    frame) takes the same 1-D Newton on each query's own frame
+    (:func:`autorig.math.nurbs_closest.solve_ruled_frames`): the queries it brings onto the
+    surface are settled (the on-surface shortcut below), the others get the search above.
     """
     cvs = np.asarray(cvs, dtype=np.float64)
     q0 = np.asarray(points, dtype=np.float64)
@@ -2558,10 +2569,14 @@ def closest_point_on_surface(cvs, knots_u, knots_v, degree_u: int, degree_v: int
     if guess is not None:
         guess = tuple(np.broadcast_to(np.asarray(g, dtype=np.float64), lead).reshape(-1) for g in guess)
     from autorig.math import nurbs_closest      # (imports this module)
-    ruled = nurbs_closest.ruled_direction(cv.shape, int(degree_u), int(degree_v), w, periodic_u, periodic_v)
-    if ruled is not None:       # degree 1 with 2 CVs in one direction: a 1-D problem (see nurbs_closest)
+    ruled = nurbs_closest.ruled_direction(cv.shape[-3:], int(degree_u), int(degree_v), w, periodic_u, periodic_v)
+    if ruled is not None and cv.ndim == 3:      # degree 1 with 2 CVs in one direction: a 1-D problem
         u, v, pos, dist2, part = nurbs_closest.solve_ruled(cv, q, knots_u, knots_v, int(degree_u), int(degree_v),
                                                            ruled, samples_per_span, iterations, guess)
+    elif ruled is not None:     # an animated ribbon: the 1-D solve for queries on it, per frame
+        u, v, pos, dist2, part = nurbs_closest.solve_ruled_frames(cv, q, knots_u, knots_v, int(degree_u),
+                                                                  int(degree_v), ruled, samples_per_span,
+                                                                  iterations, guess)
     else:
         search = _SurfaceQueries(cv, w, q, knots_u, knots_v, int(degree_u), int(degree_v), periodic_u, periodic_v,
                                  samples_per_span, iterations)

@@ -1,0 +1,196 @@
+"""Closest point on an animated ruled surface (autorig.math.nurbs_closest.RuledFrames /
+solve_ruled_frames): each query on its own frame's ribbon. Checked frame by frame against
+independent brute force (dense sampling of ``surface_point``, then the best sample refined
+by a dense local grid), ``surface_derivatives``, and the general search
+(``nurbs._SurfaceQueries``) the lean path stands in for."""
+
+import numpy as np
+import pytest
+
+from autorig.graph.data import NurbsSurfaceData
+from autorig.math import nurbs as nb
+from autorig.math import nurbs_closest as nc
+
+from tests.math.test_nurbs_ruled import _bilinear, _collapsed, _ribbon, _transposed, _u_shape
+
+SURFACES = [_ribbon, _transposed, _u_shape, _collapsed, _bilinear]
+FRAMES = 8
+
+
+def _animated(make, frames=FRAMES, seed=0):
+    """The surface ``make`` bent differently on every frame (each CV moved by a smooth
+    per-frame offset), (F, n_u, n_v, 3); frame 1 collapses the rows onto each other (A = B)
+    and frame 2 onto one point (every CV equal): degenerate frames amid ordinary ones."""
+    cvs, ku, kv, du, dv = make()
+    rng = np.random.default_rng(seed)
+    bend = rng.normal(scale=0.25, size=(frames, 1, 1, 3)) * np.sin(np.arange(cvs.size // 3)).reshape(cvs.shape[:2])[
+        None, :, :, None]
+    anim = cvs[None] + bend
+    linear = 0 if du == 1 and cvs.shape[0] == 2 else 1
+    rows = np.moveaxis(anim[1], linear, 0)
+    mean = 0.5 * (rows[0] + rows[1])
+    anim[1] = np.moveaxis(np.stack([mean, mean]), 0, linear)
+    anim[2] = cvs.reshape(-1, 3).mean(0)
+    return anim, ku, kv, du, dv
+
+
+def _brute_frame(cvs, ku, kv, du, dv, q, n=201):
+    """Distance from each query (m, 3) to one constant surface: the nearest of n × n samples,
+    then an 11 × 11 grid over the two sample steps around it, 5 times finer each round (8 rounds)."""
+    (ulo, uhi), (vlo, vhi) = nb.knot_domain(ku, du), nb.knot_domain(kv, dv)
+    us, vs = np.linspace(ulo, uhi, n), np.linspace(vlo, vhi, n)
+    gu, gv = (x.ravel() for x in np.meshgrid(us, vs, indexing="ij"))
+    pts = nb.surface_point(cvs, ku, kv, du, dv, gu, gv)
+    d2 = np.sum(pts * pts, -1)[None] - 2 * q @ pts.T + np.sum(q * q, -1)[:, None]
+    k = np.argmin(d2, -1)
+    bu, bv, hu, hv = gu[k], gv[k], (uhi - ulo) / (n - 1), (vhi - vlo) / (n - 1)
+    best = np.sqrt(np.maximum(d2[np.arange(len(q)), k], 0.0))
+    steps = np.linspace(-1, 1, 11)
+    for _ in range(8):
+        lu = np.clip(bu[:, None, None] + hu * steps[:, None], ulo, uhi) + 0 * steps
+        lv = np.clip(bv[:, None, None] + hv * steps[None, :], vlo, vhi) + 0 * steps[:, None]
+        p = nb.surface_point(cvs, ku, kv, du, dv, lu, lv)                          # (m, 11, 11, 3)
+        d = np.linalg.norm(p - q[:, None, None], axis=-1).reshape(len(q), -1)
+        j = np.argmin(d, -1)
+        best = np.minimum(best, d[np.arange(len(q)), j])
+        bu, bv = lu.reshape(len(q), -1)[np.arange(len(q)), j], lv.reshape(len(q), -1)[np.arange(len(q)), j]
+        hu, hv = hu / 5, hv / 5
+    return best
+
+
+def _queries(anim, ku, kv, du, dv, rng, per_frame=30):
+    """Per frame: 10 on the surface (interior, an edge, a corner), 10 near it, 10 off it
+    (in a box around it): (F·per_frame, 3) queries, the frame of each, the on-surface mask."""
+    (ulo, uhi), (vlo, vhi) = nb.knot_domain(ku, du), nb.knot_domain(kv, dv)
+    frames = np.repeat(np.arange(len(anim)), per_frame)
+    u, v = rng.uniform(ulo, uhi, len(frames)), rng.uniform(vlo, vhi, len(frames))
+    u[::per_frame], v[1::per_frame] = ulo, vhi
+    u[2::per_frame], v[2::per_frame] = uhi, vlo
+    kind = np.tile(np.arange(per_frame) * 3 // per_frame, len(anim))               # 0 on, 1 near, 2 off
+    q = nb.surface_point(anim[frames], ku, kv, du, dv, u, v)
+    q[kind == 1] += rng.normal(scale=0.05, size=q[kind == 1].shape)
+    lo, hi = anim.reshape(-1, 3).min(0), anim.reshape(-1, 3).max(0)
+    q[kind == 2] = rng.uniform(lo - 1.0, hi + 1.0, size=q[kind == 2].shape)
+    return q, frames, kind == 0
+
+
+def _general(cv, q, ku, kv, du, dv, guess=None):
+    """The general search's answer (no ruled path): (u, v, pos, dist²)."""
+    search = nb._SurfaceQueries(cv, None, q, ku, kv, du, dv, False, False, 4, 20)
+    out = search.full_search(np.arange(len(q))) if guess is None else search.warm_search(*guess)
+    return out[:4]
+
+
+@pytest.mark.parametrize("make", SURFACES)
+def test_animated_ruled_closest_point_vs_brute_force(make):
+    """On-, near- and off-surface queries on an animated ruled surface (degenerate frames
+    included), from the global search and from good and bad guesses: finite, never farther
+    than brute force, on-surface queries found, points and partials as evaluated, and the
+    same distances as the general search."""
+    anim, ku, kv, du, dv = _animated(make)
+    rng = np.random.default_rng(5)
+    q, frames, on = _queries(anim, ku, kv, du, dv, rng)
+    cv = anim[frames]
+    brute = np.empty(len(q))
+    for f in range(len(anim)):
+        brute[frames == f] = _brute_frame(anim[f], ku, kv, du, dv, q[frames == f])
+    (ulo, uhi), (vlo, vhi) = nb.knot_domain(ku, du), nb.knot_domain(kv, dv)
+    general = np.sqrt(_general(cv, q, ku, kv, du, dv)[3])
+    # (the general search itself misses a few queries by a corner where the rows meet, |D| = 0:
+    # its gradient there is that of one row; those rows must get its answer, the others brute force's)
+    sound = general <= brute + 1e-9
+    assert sound.mean() > 0.98
+    guesses = (None, (np.full(len(q), ulo), np.full(len(q), vhi)),
+               (rng.uniform(ulo, uhi, len(q)), rng.uniform(vlo, vhi, len(q))))
+    for guess in guesses:
+        u, v, pos, dist, s_u, s_v = nb.closest_point_on_surface(cv, ku, kv, du, dv, q, guess=guess, partials=True)
+        for x in (u, v, pos, dist, s_u, s_v):
+            assert np.all(np.isfinite(x))
+        # never farther than the general search from the same guess (its answer where it is sound)
+        before = general if guess is None else np.sqrt(_general(cv, q, ku, kv, du, dv, guess)[3])
+        assert np.all(dist <= before + 1e-9)
+        sound_here = sound & (before <= brute + 1e-9)
+        assert np.all(dist[sound_here] <= brute[sound_here] + 1e-9)
+        assert np.all(dist[on & sound] < 1e-9)
+        np.testing.assert_allclose(dist[sound_here], general[sound_here], atol=1e-9)
+        np.testing.assert_allclose(pos, nb.surface_point(cv, ku, kv, du, dv, u, v), atol=1e-12)
+        np.testing.assert_allclose(dist, np.linalg.norm(pos - q, axis=-1), atol=1e-12)
+        d = nb.surface_derivatives(cv, ku, kv, du, dv, u, v, 1)
+        scale = np.abs(d[1, 0]).max() + np.abs(d[0, 1]).max()
+        np.testing.assert_allclose(s_u, d[1, 0], atol=1e-8 * scale)
+        np.testing.assert_allclose(s_v, d[0, 1], atol=1e-8 * scale)
+        assert np.all((u >= ulo) & (u <= uhi) & (v >= vlo) & (v <= vhi))
+
+
+def _frames_search(anim, frames, q, make):
+    cvs, ku, kv, du, dv = make()
+    linear = 0 if du == 1 and cvs.shape[0] == 2 else 1
+    rows = anim[frames] if linear == 0 else np.swapaxes(anim[frames], -3, -2)
+    knots, degree = (kv, dv) if linear == 0 else (ku, du)
+    on2 = (1e-11 * np.abs(anim).max()) ** 2
+    return nc.RuledFrames(rows, q, knots, degree, on2), knots, degree, linear
+
+
+@pytest.mark.parametrize("make", SURFACES)
+def test_frames_evaluate_matches_surface_derivatives(make):
+    """A, D = B − A and their first two v-derivatives, per row on its own frame, every row at
+    once (slices per span) and a subset (gathered), equal the rows' curve derivatives."""
+    anim, *_ = _animated(make)
+    rng = np.random.default_rng(1)
+    frames = rng.integers(0, len(anim), 200)
+    search, knots, degree, linear = _frames_search(anim, frames, np.zeros((200, 3)), make)
+    lo, hi = nb.knot_domain(knots, degree)
+    v = rng.uniform(lo, hi, 200)
+    v[:20] = nb.span_breaks(knots, degree)[rng.integers(0, len(nb.span_breaks(knots, degree)), 20)]
+    rows = np.moveaxis(anim[frames], linear + 1, 1)                                  # (m, 2, n, 3)
+    a = nb.curve_derivatives(rows[:, 0], knots, degree, v, 2)                        # (3, m, 3)
+    b = nb.curve_derivatives(rows[:, 1], knots, degree, v, 2)
+    for sub, at in ((None, slice(None)), (np.arange(0, 200, 3), slice(0, 200, 3))):
+        ea, ed = search.evaluate(sub, v[at], 2)
+        np.testing.assert_allclose(np.moveaxis(ea, 1, 2), a[:, at], atol=1e-10)
+        np.testing.assert_allclose(np.moveaxis(ed, 1, 2), (b - a)[:, at], atol=1e-10)
+
+
+@pytest.mark.parametrize("make", SURFACES)
+def test_frames_newton_settles_on_surface_queries_only(make):
+    """From the nearest sample, the lean Newton brings on-surface queries onto the surface
+    (its own certificate: a settled result is a surface point, re-evaluated here, within
+    roundoff of its query), and never calls an off-surface query settled."""
+    anim, ku, kv, du, dv = _animated(make, seed=4)
+    rng = np.random.default_rng(9)
+    q, frames, on = _queries(anim, ku, kv, du, dv, rng)
+    search, _, _, linear = _frames_search(anim, frames, q, make)
+    t, w, pos, f, settled, s_t, s_w = search.newton(search.sample_start(4))
+    assert np.all(np.isfinite(pos)) and np.all(np.isfinite(f[settled]))
+    (tlo, thi) = nb.knot_domain(ku, du) if linear == 0 else nb.knot_domain(kv, dv)
+    lin = tlo + t * (thi - tlo)
+    u, v = (lin, w) if linear == 0 else (w, lin)
+    point = nb.surface_point(anim[frames], ku, kv, du, dv, u, v)
+    np.testing.assert_allclose(pos[settled], point[settled], atol=1e-12)
+    assert np.all(np.linalg.norm(point - q, axis=-1)[settled] < 1e-9)
+    general = np.sqrt(_general(anim[frames], q, ku, kv, du, dv)[3])
+    assert np.count_nonzero(general > 1e-6) > len(q) / 2
+    assert not np.any(settled & (general > 1e-6))            # off the surface: the general search's
+    assert settled[on].mean() > 0.9                          # on it: nearly all settled here
+
+
+def test_coherent_rider_on_a_skinned_ribbon_matches_the_global_search():
+    """A rider sliding along an animated ribbon across its span breaks (and held on one):
+    the frame-coherent search (warm starts from every 16th frame) gives the global search's
+    points, parameters and normals."""
+    cvs, ku, kv, du, dv = _ribbon()
+    n = 400
+    time = np.linspace(0, 6 * np.pi, n)
+    anim = np.broadcast_to(cvs, (n,) + cvs.shape).copy()
+    anim[:, :, 6] += 0.3 * np.stack([np.zeros(n), np.sin(time), np.cos(0.7 * time)], -1)[:, None]
+    anim[:, :, 3] += 0.2 * np.stack([np.sin(0.5 * time), np.zeros(n), np.zeros(n)], -1)[:, None]
+    surface = NurbsSurfaceData(anim, ku, kv, du, dv)
+    for v_path in (2.0 + 1.5 * np.sin(0.3 * time), np.full(n, 2.0)):
+        q = surface.point(0.5, v_path)
+        u, v, pos, dist, s_u, s_v = surface.closest_point_coherent(q, partials=True)
+        gu, gv, gpos, gdist = _general(anim, q, ku, kv, du, dv)
+        np.testing.assert_allclose(pos, gpos, atol=1e-9)
+        np.testing.assert_allclose(v, v_path, atol=1e-8)
+        np.testing.assert_allclose(u, 0.5, atol=1e-8)
+        assert np.all(dist < 1e-9)
+        np.testing.assert_allclose(surface.normal(u, v, (s_u, s_v)), surface.normal(gu, gv), atol=1e-8)
