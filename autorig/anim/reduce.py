@@ -152,7 +152,8 @@ def _keyed_pairs(flat: np.ndarray, key_at: np.ndarray, frames: np.ndarray):
     """The values ``(C, M)`` of the keys before and after each of ``frames (M,)`` and t ``(M,)``
     (see :func:`_neighbour_keys`); at a key both are the key itself (t = 0)."""
     prev, nxt, t = _neighbour_keys(key_at, frames)
-    nxt[t == 0.0] = prev[t == 0.0]  # a key's "next" may be the next track's first key
+    at_key = t == 0.0
+    nxt[at_key] = prev[at_key]  # a key's "next" may be the next track's first key
     return np.take(flat, prev, axis=1), np.take(flat, nxt, axis=1), t
 
 
@@ -194,10 +195,11 @@ def reduce_keys(values: np.ndarray, budget: np.ndarray, *, rotation: bool = Fals
 
 
 def _keys(comps: np.ndarray, budget: np.ndarray, deviation: np.ndarray, rotation: bool,
-          max_passes: int = 64) -> np.ndarray:
+          max_passes: int = 64, rows: np.ndarray | None = None) -> np.ndarray:
     """:func:`reduce_keys` of component-major tracks ``(C, N, F)`` whose :func:`deviation_from_first`
-    ``(N,)`` is known."""
-    _, n, f = comps.shape
+    ``(N,)`` is known; or of the N tracks ``rows (N,)`` of ``comps`` (gathered once, with the tracks
+    that need inner keys)."""
+    n, f = deviation.size, comps.shape[-1]
     mask = np.zeros((n, f), dtype=bool)
     mask[:, 0] = True
     mask[:, -1] = True
@@ -205,7 +207,8 @@ def _keys(comps: np.ndarray, budget: np.ndarray, deviation: np.ndarray, rotation
     # any interpolation between two of its values (the ball is convex): it needs no inner key.
     busy = np.flatnonzero(deviation > budget / 2.0)
     if f > 2 and busy.size:
-        mask[busy] = _split_until_within(np.take(comps, busy, axis=1), budget[busy], rotation, max_passes)
+        tracks = np.take(comps, busy if rows is None else rows[busy], axis=1)
+        mask[busy] = _split_until_within(tracks, budget[busy], rotation, max_passes)
     return mask
 
 
@@ -258,10 +261,17 @@ def first_keys(comps: np.ndarray, budget: np.ndarray, rotation: bool) -> np.ndar
     keys[:, -1] = True
     if f < 3:
         return keys
-    bend = np.sqrt(_sum_sq(comps[:, :, 2:] - 2.0 * comps[:, :, 1:-1] + comps[:, :, :-2]))  # (N, F-2)
+    second = np.multiply(comps[:, :, 1:-1], 2.0)  # the second difference, in one buffer
+    np.subtract(comps[:, :, 2:], second, out=second)
+    second += comps[:, :, :-2]
+    density = _sum_sq(second)  # the bend² (N, F-2), then the bend and the key density in place
+    np.sqrt(density, out=density)
     units = budget / 2.0 if rotation else budget
-    density = np.sqrt(bend / (8.0 * np.maximum(units, 1e-300))[:, None]) * FIRST_DENSITY
-    count = np.floor(np.cumsum(density, axis=1))
+    density /= (8.0 * np.maximum(units, 1e-300))[:, None]
+    np.sqrt(density, out=density)
+    density *= FIRST_DENSITY
+    count = np.cumsum(density, axis=1)
+    np.floor(count, out=count)
     keys[:, 2:-1] |= count[:, 1:] > count[:, :-1]
     return keys
 
@@ -296,20 +306,24 @@ def play_keys(comps: np.ndarray, mask: np.ndarray, rotation: bool = False) -> np
     value, so only the frames between keys are computed. Every track's first and last frame must
     be keys."""
     c, n, f = comps.shape
-    flat = comps.reshape(c, n * f)
-    out = flat.copy()
-    keyed = mask.reshape(-1)
+    out = comps.reshape(c, n * f).copy()
+    _play_in_place(out, mask.reshape(-1), rotation)
+    return out.reshape(c, n, f)
+
+
+def _play_in_place(flat: np.ndarray, keyed: np.ndarray, rotation: bool) -> None:
+    """:func:`play_keys` of the tracks laid end to end ``flat (C, N·F)`` with ``keyed (N·F,)`` in place:
+    the frames between keys are overwritten (from the keys, which keep their values)."""
     between = np.flatnonzero(~keyed)
     if between.size:
         a, b, t = _keyed_pairs(flat, np.flatnonzero(keyed), between)
         if rotation:
-            out[:, between] = cquat_slerp(a, b, t, unit=True)
+            flat[:, between] = cquat_slerp(a, b, t, unit=True)
         else:
             b -= a
             b *= t
             b += a
-            out[:, between] = b
-    return out.reshape(c, n, f)
+            flat[:, between] = b
 
 
 def collapse_constant(frames: np.ndarray, values: np.ndarray, rotation: bool = False):
@@ -410,7 +424,9 @@ class Hierarchy:
     parents (-1 for roots); ``levels``: per depth ``(start, mid, end, m)``: still joints at
     ``start:mid``, moving ones at ``mid:end``, which are moving joints ``m : m + end - mid`` of
     ``moving (M,)`` (their original indices, in level order); ``runs``: per depth, the
-    runs of still siblings ``(a, b, parent)``: joints ``a:b`` share the level-order parent.
+    runs of still siblings ``(a, b, parent)``: joints ``a:b`` share the level-order parent;
+    ``moving_runs``: per depth, its moving joints as runs ``(a, b, parent, step)`` whose parents are
+    a slice of the level order: ``parent`` for all (step 0), or ``parent, parent + 1, …`` (step 1).
     """
 
     order: np.ndarray
@@ -418,6 +434,7 @@ class Hierarchy:
     levels: tuple[tuple[int, int, int, int], ...]
     moving: np.ndarray
     runs: tuple[tuple[tuple[int, int, int], ...], ...]
+    moving_runs: tuple[tuple[tuple[int, int, int, int], ...], ...]
 
     @classmethod
     def of(cls, parents: np.ndarray, moving: np.ndarray) -> "Hierarchy":
@@ -444,7 +461,8 @@ class Hierarchy:
             levels.append((int(start), int(mid), int(end), m))
             m += int(end - mid)
         runs = tuple(_sibling_runs(level_parents, start, mid) for start, mid, _, _ in levels)
-        return cls(order, level_parents, tuple(levels), order[sorted_moving], runs)
+        moving_runs = tuple(_parent_slices(level_parents, mid, end) for _, mid, end, _ in levels)
+        return cls(order, level_parents, tuple(levels), order[sorted_moving], runs, moving_runs)
 
 
 def _sibling_runs(parents: np.ndarray, start: int, stop: int) -> tuple[tuple[int, int, int], ...]:
@@ -458,6 +476,22 @@ def _sibling_runs(parents: np.ndarray, start: int, stop: int) -> tuple[tuple[int
     return tuple((start + int(a), start + int(b), int(up[a])) for a, b in zip(bounds[:-1], bounds[1:]))
 
 
+def _parent_slices(parents: np.ndarray, start: int, stop: int) -> tuple[tuple[int, int, int, int], ...]:
+    """``(a, b, parent, step)`` for runs of joints ``a:b`` within ``start:stop`` whose level-order
+    ``parents (S,)`` are one joint (step 0) or consecutive joints from ``parent`` (step 1), taken
+    greedily from the first joint: their parents' poses are then a view, not a gather."""
+    up = parents[start:stop].tolist()
+    runs, i = [], 0
+    while i < len(up):
+        j = i + 1
+        step = 1 if j < len(up) and up[j] == up[i] + 1 else 0
+        while j < len(up) and up[j] == up[j - 1] + step:
+            j += 1
+        runs.append((start + i, start + j, up[i], step))
+        i = j
+    return tuple(runs)
+
+
 @functools.lru_cache(maxsize=8)
 def _hierarchy(parents: bytes, moving: bytes) -> Hierarchy:
     """:meth:`Hierarchy.of` from the bytes of ``parents`` (int64) and ``moving`` (bool)."""
@@ -469,10 +503,10 @@ def compose_world(hierarchy: Hierarchy, still: np.ndarray, moving: np.ndarray) -
     constant local 4×4 matrices (level order; only the still joints' are read), ``moving
     (M, 4, 3, F)`` the local columns of ``hierarchy.moving``. ``W = W_parent @ M_local`` one depth
     at a time: a run of still siblings is one matrix product over all frames, the moving joints of a
-    depth a few batched multiply-adds."""
+    depth a few batched multiply-adds (one per run of :attr:`Hierarchy.moving_runs`)."""
     s, frames = hierarchy.order.size, moving.shape[-1]
     world = np.empty((s, 4, 3, frames))
-    for (start, mid, end, m), runs in zip(hierarchy.levels, hierarchy.runs):
+    for (start, mid, end, m), runs, moving_runs in zip(hierarchy.levels, hierarchy.runs, hierarchy.moving_runs):
         for a, b, p in runs:
             if p < 0:  # still roots: world = local
                 world[a:b] = np.swapaxes(still[a:b, :3], 1, 2)[..., None]
@@ -481,18 +515,16 @@ def compose_world(hierarchy: Hierarchy, still: np.ndarray, moving: np.ndarray) -
             # W columns (n·4, 3F) = stacked M.T (n·4, 4) @ P columns (4, 3F)
             np.matmul(np.swapaxes(still[a:b], 1, 2).reshape(4 * n, 4), world[p].reshape(4, 3 * frames),
                       out=world[a:b].reshape(4 * n, 3 * frames))
-        if mid == end:
-            continue
-        local = moving[m:m + end - mid]
-        up = hierarchy.parents[mid:end]
-        if up[0] < 0:  # moving roots
-            world[mid:end] = local
-            continue
-        parent = world[up[0]:up[0] + 1] if np.all(up == up[0]) else world[up]  # (n | 1, 4, 3, F)
-        out = world[mid:end]
-        # W[:, k] = Σ_j M[j, k] · P[:, j] (+ P[:, 3] for k = 3): one pass, no temporaries
-        np.einsum("njif,nkjf->nkif", np.broadcast_to(parent[:, :3], (end - mid, 3, 3, frames)), local, out=out)
-        out[:, 3] += parent[:, 3]
+        for a, b, p, step in moving_runs:
+            local = moving[m + a - mid:m + b - mid]
+            if p < 0:  # moving roots
+                world[a:b] = local
+                continue
+            parent = world[p:p + (b - a if step else 1)]  # (n | 1, 4, 3, F), a view
+            out = world[a:b]
+            # W[:, k] = Σ_j M[j, k] · P[:, j] (+ P[:, 3] for k = 3): one pass, no temporaries
+            np.einsum("njif,nkjf->nkif", np.broadcast_to(parent[:, :3], (b - a, 3, 3, frames)), local, out=out)
+            out[:, 3] += parent[:, 3]
     return world
 
 
@@ -528,7 +560,9 @@ def reach(position: np.ndarray, parents: np.ndarray) -> np.ndarray:
     world positions ``(S, 3, F)`` (parents before children)."""
     s = position.shape[0]
     child = np.flatnonzero(parents >= 0)
-    bone = position[child] - position[parents[child]]
+    first = s - child.size  # roots first (as in level order): the children are a slice, read as a view
+    bone = position[parents[child]]
+    np.subtract(position[first:] if child.size and child[0] == first else position[child], bone, out=bone)
     length = np.zeros(s)
     length[child] = np.sqrt(np.einsum("sif,sif->sf", bone, bone).max(axis=1, initial=0.0))
     result = [0.0] * s
@@ -620,9 +654,14 @@ class _Chunk:
         joints = self.hierarchy.moving
         tracks = []
         for values, moves, mask, rot in zip(self.tracks, self.moves, masks, (False, True, False)):
-            if moves.size:
+            if moves.size == joints.size:  # every moving joint moves in this kind: play all in place
                 values = values.copy()
-                values[:, moves] = play_keys(np.take(values, moves, axis=1), mask[joints[moves]], rot)
+                _play_in_place(values.reshape(values.shape[0], -1), mask[joints].reshape(-1), rot)
+            elif moves.size:
+                part = np.take(values, moves, axis=1)
+                _play_in_place(part.reshape(part.shape[0], -1), mask[joints[moves]].reshape(-1), rot)
+                values = values.copy()
+                values[:, moves] = part
             tracks.append(values)
         return local_columns(*tracks)
 
@@ -638,7 +677,7 @@ class _Chunk:
             mask[:, 0] = True
             mask[:, -1] = True
             joints = self.hierarchy.moving[moves]
-            mask[joints] = _keys(np.take(tracks, moves, axis=1), budget[joints], dev[joints], rot)
+            mask[joints] = _keys(tracks, budget[joints], dev[joints], rot, rows=moves)
             masks.append(mask)
         return masks
 
@@ -717,6 +756,5 @@ def _result(translation, rotation, scale, masks, error) -> ReductionResult:
         return KeptTracks(at % mask.shape[1], kept, np.count_nonzero(mask, axis=1))
 
     s, f = translation.shape[1:]
-    kept = sum(int(m.sum()) for m in masks)
-    return ReductionResult((tracks(translation, masks[0]), tracks(rotation, masks[1]), tracks(scale, masks[2])),
-                           error, 3 * f * s, kept)
+    kinds = (tracks(translation, masks[0]), tracks(rotation, masks[1]), tracks(scale, masks[2]))
+    return ReductionResult(kinds, error, 3 * f * s, sum(int(kind.frames.size) for kind in kinds))

@@ -14,7 +14,7 @@ import numpy as np
 
 from autorig.errors import Location, ProblemList
 from autorig.math.quantize import quantize_largest_remainder
-from autorig.math.quaternions import quat_continuity_signs
+from autorig.math.quaternions import quat_continuity_signs, quat_dot
 
 from .model import INTERPOLATIONS, PATH_WIDTH, TRS_PATHS, WEIGHT_FORMATS, GltfError, Skeleton, Track
 
@@ -332,6 +332,69 @@ def prepare_track(problems: ProblemList, where: str, track: Track, width: int, i
     return PreparedTrack(t32, f32(values), interp, f32(a), f32(b))
 
 
+#: Keys of one kind that :func:`prepare_tracks` converts together at most (plus the last track's): its
+#: temporaries stay a few MB however long the clip.
+BATCH_ROWS = 1 << 16
+
+
+def prepare_tracks(tracks: list[tuple[Track, int, bool]]) -> list[PreparedTrack | None]:
+    """:func:`prepare_track` of many ``(track, width, is_rotation)`` at once, for plain valid data.
+
+    The tracks of one kind (width, rotation or not) are checked and converted as concatenations of
+    about :data:`BATCH_ROWS` keys, not one by one: the same float32 results as :func:`prepare_track`.
+    An entry is None for a track this fast path does not take (CUBICSPLINE, not a float64 array of
+    the right shape, no keys) and for every track of a batch with any problem: call
+    :func:`prepare_track` on those, which reports each problem with its path. Nothing here reports.
+    """
+    out: list[PreparedTrack | None] = [None] * len(tracks)
+    kinds: dict[tuple[int, bool, int], list[int]] = {}  # (width, rotation, batch) -> tracks
+    rows: dict[tuple[int, bool], int] = {}
+    for i, (track, width, is_rotation) in enumerate(tracks):
+        if not isinstance(track, Track):
+            continue
+        t, v = track.times, track.values
+        if (track.interpolation in ("LINEAR", "STEP") and type(t) is np.ndarray and type(v) is np.ndarray
+                and t.dtype == np.float64 and v.dtype == np.float64 and t.ndim == 1 and t.shape[0] > 0
+                and v.shape == (t.shape[0], width)):
+            kind = (width, is_rotation)
+            kinds.setdefault(kind + (rows.get(kind, 0) // BATCH_ROWS,), []).append(i)
+            rows[kind] = rows.get(kind, 0) + t.shape[0]
+    for (width, is_rotation, _), members in kinds.items():
+        times = np.concatenate([tracks[i][0].times for i in members])
+        values = np.concatenate([tracks[i][0].values for i in members])
+        sizes = [tracks[i][0].times.shape[0] for i in members]
+        starts = np.cumsum(np.array(sizes[:-1], dtype=np.intp))  # first key of every track but the first
+        if not (np.isfinite(times).all() and times.min() >= 0):
+            continue
+        t32 = times.astype(np.float32)
+        rising = np.diff(t32) > 0
+        rising[starts - 1] = True  # from one track's last key to the next track's first
+        if not rising.all():
+            continue
+        if is_rotation:
+            # np.linalg.norm's sum of squares in its order (x² + y² + z² + w², so the same bits), faster
+            with np.errstate(over="ignore"):  # an overflowing length: left to prepare_track
+                n = np.sqrt(quat_dot(values, values))[:, None]
+            if not np.isfinite(n).all() or np.any(n[..., 0] < MIN_LENGTH):  # finite lengths: finite values
+                continue
+            unit = np.abs(n - 1.0) <= UNIT_TOLERANCE
+            if not unit.all():  # (as unit_rows; all-unit rows, as baked ones are, are kept without a pass)
+                values = np.where(unit, values, values / n)
+            # quat_continuity_signs per track: flips counted from each track's first key
+            negative = quat_dot(values[1:], values[:-1]) < 0.0
+            negative[starts - 1] = False
+            if negative.any():  # (a sign-continuous track, as a baked one is, needs no flips: x * 1.0 == x)
+                flips = np.concatenate([[0], np.cumsum(negative)])
+                flips -= np.repeat(flips[np.concatenate([[0], starts])], sizes)
+                values = values * (1.0 - 2.0 * (flips % 2))[:, None]
+        elif not np.isfinite(values).all():
+            continue
+        v32 = values.astype(np.float32)
+        for i, t, v in zip(members, np.split(t32, starts), np.split(v32, starts)):
+            out[i] = PreparedTrack(t, v, tracks[i][0].interpolation)
+    return out
+
+
 def check_path(problems: ProblemList, where: str, path: str) -> bool:
     if path not in TRS_PATHS:
         problems.add(f"path must be one of {TRS_PATHS}, not {path!r}", _where(where))
@@ -353,6 +416,7 @@ __all__ = [
     "normalize_float_weights",
     "prepare_skin_weights",
     "prepare_track",
+    "prepare_tracks",
     "raise_problems",
     "sort_influences",
     "topological_order",

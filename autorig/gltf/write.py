@@ -49,6 +49,7 @@ from .prepare import (
     is_ancestor_or_self,
     prepare_skin_weights,
     prepare_track,
+    prepare_tracks,
     root_of,
     unit_rows,
 )
@@ -117,7 +118,7 @@ class _Buffer:
     def view(self, data: bytes, target: int | None) -> int:
         self.views.append({"buffer": 0, "byteOffset": self.length, "byteLength": len(data), "target": target})
         pad = -len(data) % 4
-        self.chunks.append(data + b"\0" * pad)
+        self.chunks += (data, b"\0" * pad)  # (no copy of data to pad it)
         self.length += len(data) + pad
         return len(self.views) - 1
 
@@ -126,7 +127,7 @@ class _Buffer:
         """An accessor over ``array`` (rows of ``width`` components); ``shared`` reuses identical data."""
         array = np.ascontiguousarray(array)
         data = array.astype(array.dtype.newbyteorder("<"), copy=False).tobytes()
-        key = bytes(str((array.dtype.str, width, normalized)), "ascii") + data
+        key = bytes(str((array.dtype.str, width, normalized)), "ascii") + data if shared else None
         if shared and key in self._shared:
             return self._shared[key]
         rows = array.reshape(-1, width)
@@ -328,6 +329,9 @@ def _prepare_animations(problems: ProblemList, asset: GltfAsset, skel) -> list:
             continue
         channels = []
         seen = set()
+        # every plain valid track at once; the others (None) one by one below, reporting their problems
+        fast = prepare_tracks([(ch.track, PATH_WIDTH[ch.path] if ch.path in TRS_PATHS else 0, ch.path == "rotation")
+                               for ch in anim.channels])
         for c, ch in enumerate(anim.channels):
             cw = f"{where}.channels[{c}]"
             if not check_path(problems, cw, ch.path):
@@ -341,8 +345,8 @@ def _prepare_animations(problems: ProblemList, asset: GltfAsset, skel) -> list:
                 problems.add(f"{skel.names[joint]}.{ch.path} is animated twice in one animation", Location(path=cw))
                 continue
             seen.add((joint, ch.path))
-            tr = prepare_track(problems, f"{cw}<{skel.names[joint]}.{ch.path}>", ch.track, PATH_WIDTH[ch.path],
-                               ch.path == "rotation")
+            tr = fast[c] if fast[c] is not None else prepare_track(
+                problems, f"{cw}<{skel.names[joint]}.{ch.path}>", ch.track, PATH_WIDTH[ch.path], ch.path == "rotation")
             if tr is not None:
                 channels.append((joint, TRS_PATHS.index(ch.path), ch.path, tr))
         channels.sort(key=lambda x: (x[0], x[1]))

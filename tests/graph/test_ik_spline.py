@@ -480,3 +480,59 @@ def test_constant_inputs_changed_between_evaluations_are_not_served_stale(advanc
     assert not np.allclose(results[0], results[1], atol=1e-3)      # each change shows
     assert not np.allclose(results[1], results[2], atol=1e-3)
     np.testing.assert_array_equal(results[0], results[-1])         # back to the first inputs
+
+
+def test_squared_chord_horner_matches_numpy_polynomials():
+    # the chord Newton's value and slope of Σ E_n xⁿ (None: a zero coefficient), against numpy
+    from autorig.graph.nodes.ik_spline import _value, _value_slope
+
+    rng = np.random.default_rng(3)
+    x = rng.uniform(-1.5, 1.5, 50)
+    for pattern in ([1], [0, 1], [1, 1], [0, 0, 1, 1, 1, 1, 1], [1, 0, 1, 0, 1], [0, 0, 1, 1, 1, 0, 0]):
+        E = [rng.normal(size=50) if keep else None for keep in pattern]
+        while E[-1] is None:                      # the leading coefficient given: trailing Nones only as zeros
+            E.pop()
+        coef = np.array([np.zeros(50) if e is None else e for e in E])          # (n+1, 50)
+        want = sum(coef[n] * x ** n for n in range(len(coef)))
+        slope = sum(n * coef[n] * x ** (n - 1) for n in range(1, len(coef))) if len(coef) > 1 else np.zeros(50)
+        kept = [None if e is None else e.copy() for e in E]
+        v, d = _value_slope(E, x)
+        np.testing.assert_allclose(v, want, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(d, slope, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(_value(E, x), want, rtol=1e-12, atol=1e-12)
+        for e, k in zip(E, kept):                 # the coefficients are read, never written
+            assert (e is None) == (k is None) and (e is None or np.array_equal(e, k))
+    # trailing zero coefficients (None past the last one given) are skipped
+    E = [np.full(3, 2.0), np.full(3, 3.0), None]
+    v, d = _value_slope(E, np.array([0.0, 1.0, 2.0]))
+    np.testing.assert_array_equal(v, [2.0, 5.0, 8.0])
+    np.testing.assert_array_equal(d, [3.0, 3.0, 3.0])
+
+
+def test_power_basis_arc_length_of_cusps_and_a_point():
+    # speeds that vanish (a cusp from a tripled CV, a curve collapsed to a point): finite, the
+    # curveInfo quadrature's number, and ~0 for the point (its power coefficients: rounding)
+    from autorig.math import nurbs
+
+    cusp = np.array([[0.0, 0.0, 0.0], [1.0, 2.0, 0.0], [2.0, 0.0, 0.0], [2.0, 0.0, 0.0], [2.0, 0.0, 0.0],
+                     [3.0, 1.0, 0.0], [4.0, 0.0, 1.0]])
+    frames = np.stack([cusp, cusp * 2.0, np.zeros_like(cusp) + 5.0])              # the last: a point
+    data = NurbsCurveData.uniform(frames, degree=3)
+    length = PowerBasisCurve(data.cvs, data.knots, 3).arc_length()
+    assert np.all(np.isfinite(length))
+    ref = nurbs.arc_length(data.cvs, data.knots, 3)
+    np.testing.assert_allclose(length[:2], ref[:2], rtol=1e-12)
+    np.testing.assert_allclose(length[1], 2.0 * length[0], rtol=1e-12)          # lengths scale
+    assert 0.0 <= length[2] < 1e-9
+    # the speed vanishing exactly at a quadrature node (|dC/dt|² there rounds to ±1e-15: never
+    # NaN): C'(t) = 2a(t₀ − t)/t₀ on one quadratic span, t₀ each node in turn
+    from autorig.graph.nodes.ik_spline import _gauss_table
+
+    t0 = _gauss_table(2, 8, 2)[1][1]
+    a = np.random.default_rng(0).normal(size=(len(t0), 3))
+    cvs = np.stack([np.zeros_like(a), a, a * (1.0 - (1.0 - t0) / t0)[:, None]], axis=1)
+    data = NurbsCurveData.uniform(cvs, degree=2)
+    length = PowerBasisCurve(data.cvs, data.knots, 2).arc_length()
+    assert np.all(np.isfinite(length))
+    # √(rounding) at the node, times its weight: ~1e-9 of the length
+    np.testing.assert_allclose(length, nurbs.arc_length(data.cvs, data.knots, 2), rtol=1e-7)

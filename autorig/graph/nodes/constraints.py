@@ -282,17 +282,23 @@ def _local_rotation_comp(world_c, parent_inverse, right=None):
     return components_orthonormalize(components_matmul(a, r2, cols=2), full=lambda: components_matmul(a, full()))
 
 
-def _joint_euler(r, joint_orient, rotate_axis, rotate_order, right=None) -> np.ndarray:
+def _joint_euler(r, joint_orient, rotate_axis, rotate_order, right=None, parent=None) -> np.ndarray:
     """``rotate (..., 3)``: ``inv(JO) @ L @ right @ inv(RA)`` of the component matrix ``r = L``,
     decomposed in ``rotate_order`` (rigging-math §2); ``right``: an optional rotation
-    ``(..., 3, 3)`` (an offset), folded with ``inv(RA)`` into one factor. Only the seven entries the
-    decomposition reads are formed (see :func:`_product_entries`)."""
+    ``(..., 3, 3)`` (an offset), folded with ``inv(RA)`` into one factor. ``parent``: an optional
+    rotation factor ``(..., ≥3, ≥3)`` on the left, ``L = parent @ r`` (a rigid parent inverse: the
+    product is a rotation already, no Gram–Schmidt). Only the seven entries the decomposition reads
+    are formed (see :func:`_product_entries`; with ``parent``, ``r @ right`` is its right factor)."""
     jo = _rot_or_none(joint_orient)
     ra = _rot_or_none(rotate_axis)
     right = _mm(right, _t(ra))
-    entry = _product_entries(None if jo is None else components_transpose(matrix_components(jo)), r,
-                             None if right is None else matrix_components(right))
-    lead = np.broadcast_shapes(components_shape(r), *(np.shape(x)[:-2] for x in (jo, right) if x is not None))
+    lead = np.broadcast_shapes(components_shape(r), *(np.shape(x)[:-2] for x in (jo, right, parent) if x is not None))
+    right = None if right is None else matrix_components(right)
+    if parent is not None:
+        parent = _f(parent)
+        r, right = (contiguous_components(parent) if parent.ndim > 2 else matrix_components(parent),
+                    r if right is None else components_matmul(r, right))
+    entry = _product_entries(None if jo is None else components_transpose(matrix_components(jo)), r, right)
     if not lead:
         return components_to_euler(tuple(tuple(entry(i, j) for j in range(3)) for i in range(3)), rotate_order)
     return euler_from_entries(entry, rotate_order, lead)
@@ -324,13 +330,16 @@ def _product_entries(left, m, right):
 def _rotate_output(world, inp) -> np.ndarray:
     """Shared tail of the rotation constraints: world rotation (component matrix, passed without
     keeping it) → times ``offset`` → constrained parent space → ``constraintRotate (..., 3)``.
-    With no parent space to enter, the offset joins inv(RA) as one constant right factor."""
+    With no parent space to enter, the offset joins inv(RA) as one constant right factor; a rigid
+    parent inverse (``inp.rigid``) enters as the left factor of the entries, without Gram–Schmidt."""
     off = _rot_or_none(inp["offset"])
     cpim = inp["constraintParentInverseMatrix"]
     jo, ra = inp["constraintJointOrient"], inp["constraintRotateAxis"]
     order = _scalar_enum(inp["constraintRotateOrder"])
     if _rotation_identity(cpim):
         return _joint_euler(world, jo, ra, order, right=off)
+    if inp.rigid("constraintParentInverseMatrix"):   # cpim @ world is a rotation: no Gram–Schmidt
+        return _joint_euler(world, jo, ra, order, right=off, parent=cpim)
     return _joint_euler(_local_rotation_comp(world, cpim, off), jo, ra, order)
 
 
@@ -595,6 +604,9 @@ def _aim_rotation_comp(aim, up, aim_vector=(1.0, 0.0, 0.0), up_vector=(0.0, 1.0,
     aim = _f(aim)
     up = _f(up)
     local = frame_from_axes(_f(aim_vector), _f(up_vector))
+    world = None if minimal else _aim_frame_animated(aim, up, carry)
+    if world is not None:
+        return world if _is_identity(local) else components_matmul(world, components_transpose(matrix_components(local)))
     a_axis = local[..., :, 0]
     lead = _frames_of((aim, 1), (up, 1))
     a = normalize(aim)
@@ -622,13 +634,54 @@ def _aim_rotation_comp(aim, up, aim_vector=(1.0, 0.0, 0.0), up_vector=(0.0, 1.0,
                                                 > _PARALLEL_EPS)
         u = np.where(good[..., None], u, np.where(held_ok, held, least_parallel_axis(a)))
     elif carry is not None and u.ndim > 1:
-        carry["up"] = normalize(cross(normalize(side[-1]), a[-1]))
+        a_last = a[-1] if a.ndim > 1 else a   # a constant aim (a still target) under an animated up
+        carry["up"] = normalize(cross(normalize(side[-1]), a_last))
     frame = frame_from_axes(a, u)
     # each entry is read several times downstream: contiguous copies for animated frames
     world = contiguous_components(frame) if frame.ndim > 2 else matrix_components(frame)
     if _is_identity(local):  # the default axes: aimVector X, upVector Y
         return world
     return components_matmul(world, components_transpose(matrix_components(local)))
+
+
+def _aim_frame_animated(aim, up, carry):
+    """The world frame ``[a, y, a × y]`` of :func:`_aim_rotation_comp` as a component matrix, for
+    animated ``aim`` and ``up (F, 3)`` with no degenerate frame (aim zero, up parallel to it): the
+    steps of ``normalize``, ``cross``, ``norm`` and :func:`autorig.math.frame_from_axes` on contiguous
+    components (the same operations in the same order: the same bits), with no packed ``(F, 3)`` or
+    ``(F, 3, 3)`` intermediates. None for any other input (the caller's general path, which also
+    keeps the history in ``carry``); ``carry`` is only written on success."""
+    if aim.ndim != 2 or up.shape != aim.shape:
+        return None
+    n = np.sqrt(aim[:, 0] * aim[:, 0] + aim[:, 1] * aim[:, 1] + aim[:, 2] * aim[:, 2])
+    if not np.all(n > _EPS):
+        return None
+    a = [aim[:, c] / n for c in range(3)]                                  # normalize(aim)
+    n = np.sqrt(up[:, 0] * up[:, 0] + up[:, 1] * up[:, 1] + up[:, 2] * up[:, 2])
+    if not np.all(n > _EPS):
+        return None
+    u = [up[:, c] / n for c in range(3)]                                   # normalize(up)
+    side = components_cross(a, u)
+    if not np.all(np.sqrt(side[0] * side[0] + side[1] * side[1] + side[2] * side[2]) > _PARALLEL_EPS):
+        return None
+    # frame_from_axes(a, u): a normalized again, u made perpendicular to it, third column a × y
+    length = np.sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2])
+    if np.any(length <= _EPS):
+        return None
+    inv = 1.0 / length
+    p = [x * inv for x in a]
+    along = u[0] * p[0] + u[1] * p[1] + u[2] * p[2]
+    q = [u[c] - along * p[c] for c in range(3)]
+    q_len = np.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2])
+    if np.any((q_len <= 1e-9 * np.sqrt(u[0] * u[0] + u[1] * u[1] + u[2] * u[2])) | (q_len <= 1e-300)):
+        return None
+    inv = 1.0 / q_len
+    q = [x * inv for x in q]
+    t = components_cross(p, q)
+    if carry is not None:
+        carry["aim"] = np.array([x[-1] for x in a])
+        carry["up"] = normalize(cross(normalize(np.array([x[-1] for x in side])), carry["aim"]))
+    return (p[0], q[0], t[0]), (p[1], q[1], t[1]), (p[2], q[2], t[2])
 
 
 # =========================================================================== maintain-offset helpers
@@ -742,18 +795,19 @@ def _weight_list(elems) -> tuple:
     return [np.where(active, w / safe, 0.0) for w in ws], active
 
 
-def _element_world_quat(e):
+def _element_world_quat(e, rigid: bool = False):
     """World rotation of one target element as a component quaternion (see :func:`quat_split`):
-    ``q(P) ⊗ q(JO) ⊗ q(R) ⊗ q(RA)``, with ``P`` the rotation factor of ``targetParentMatrix``."""
+    ``q(P) ⊗ q(JO) ⊗ q(R) ⊗ q(RA)``, with ``P`` the rotation factor of ``targetParentMatrix``
+    (``rigid``: that matrix is rigid, see :func:`_parent_rotation`)."""
     q = _element_local_quat(e)
     pm = _f(e["targetParentMatrix"])
     if not _is_identity(pm):
-        qp = components_to_cquat(orthonormal_components(pm))
+        qp = components_to_cquat(_parent_rotation(pm, rigid))
         q = qp if q is None else cquat_multiply(qp, q)
     return (0.0, 0.0, 0.0, 1.0) if q is None else q
 
 
-def _element_world_rotation(e):
+def _element_world_rotation(e, rigid: bool = False):
     """World rotation of one target element as a component matrix: ``GS(P) @ JO @ R @ RA`` with
     ``GS(P)`` the rotation factor of ``targetParentMatrix`` (as :func:`_element_world_quat`)."""
     if _is_zero(e["targetJointOrient"]) and _is_zero(e["targetRotateAxis"]):
@@ -764,8 +818,25 @@ def _element_world_rotation(e):
     pm = _f(e["targetParentMatrix"])
     if _is_identity(pm):
         return _IDENTITY_C if local is None else local
-    p = orthonormal_components(pm)
+    p = _parent_rotation(pm, rigid)
     return p if local is None else components_matmul(p, local)
+
+
+def _parent_rotation(pm, rigid: bool):
+    """Component rotation factor ``GS(P)`` of a target's parent matrix ``pm``; an animated one that
+    ``rigid`` (``inp.rigid`` of the plug) proves a rotation already is only copied, no Gram–Schmidt."""
+    return contiguous_components(pm) if rigid and pm.ndim > 2 else orthonormal_components(pm)
+
+
+def _target_rigid(inp, i, e) -> bool:
+    """Whether the animated ``target[i].targetParentMatrix`` of element ``e`` is declared rigid for every
+    frame by its source (see :meth:`Inputs.rigid`); a constant one, or one with no source, is not."""
+    if np.ndim(e["targetParentMatrix"]) <= 2:
+        return False
+    try:
+        return inp.rigid(f"target[{i}].targetParentMatrix")
+    except KeyError:   # an element value set without a connection: no declared fact
+        return False
 
 
 def _rot_comp_or_none(angles, order):
@@ -935,7 +1006,7 @@ class OrientConstraint(NodeType):
         w, active = _weight_list(elems)
         sole = _sole_target(w, inp["interpType"])
         if sole is not None:   # no blend: the target's world rotation as a matrix, no quaternion round trip
-            world = _element_world_rotation(elems[sole][1])
+            world = _element_world_rotation(elems[sole][1], _target_rigid(inp, *elems[sole]))
         else:
             world = cquat_to_components(_blended_target_quat(elems, w, inp))
         out = _rotate_output(world, inp)
@@ -945,7 +1016,7 @@ class OrientConstraint(NodeType):
 def _blended_target_quat(elems, w, inp):
     """orientConstraint: the targets' world quaternions blended per ``interpType`` with the weight
     list ``w`` → a component quaternion."""
-    quats = [_element_world_quat(e) for _, e in elems]
+    quats = [_element_world_quat(e, _target_rigid(inp, i, e)) for i, e in elems]
     if len(quats) == 1:
         return quats[0]
     return _blend_quats_c(quats, w, _scalar_enum(inp["interpType"]), inp.carry, unit=True)

@@ -213,11 +213,14 @@ class PowerBasisCurve:
                 dij *= (i + 1) * (j + 1) * (1.0 if i == j else 2.0)
                 coeffs[i + j] += dij
         # dC/du = (dC/dt)/h and du = h·dt: a span's length is ∫|dC/dt| dt over [0, 1];
-        # |dC/dt|² at every quadrature point is one (S·F, 2p−1) @ (2p−1, Q) product
-        s2 = coeffs.T @ vander
-        np.maximum(s2, 0.0, out=s2)
+        # |dC/dt|² at every quadrature point is one (Q, 2p−1) @ (2p−1, S·F) product (its
+        # output row-major: faster than the transposed product); rounding can take it just
+        # below 0 only where the speed vanishes (a scan is cheaper than clamping every node)
+        s2 = vander.T @ coeffs
+        if s2.min() < 0.0:
+            np.maximum(s2, 0.0, out=s2)
         np.sqrt(s2, out=s2)
-        total = (s2 @ wts).reshape(len(self.h), rows).sum(axis=0)
+        total = (wts @ s2).reshape(len(self.h), rows).sum(axis=0)
         return total if self.frames else total[0]
 
     def grid(self, per_span: int):
@@ -653,18 +656,22 @@ def _value_slope(E, x):
     n = len(E) - 1
     while E[n] is None:
         n -= 1
-    v = E[n]
-    d = None
-    for m in range(n - 1, -1, -1):
-        if d is None:
-            d = v.copy()                                # E[n]: Horner works in place from here
+    if n == 0:
+        return E[0], np.zeros_like(x)
+    d = E[n]                                        # read only: the first step below makes a new array
+    v = E[n] * x                                    # a new array: Horner works in place from here
+    if E[n - 1] is not None:
+        v += E[n - 1]
+    for m in range(n - 2, -1, -1):
+        if m == n - 2:
+            d = d * x
         else:
             d *= x
-            d += v
-        v = v * x
+        d += v
+        v *= x
         if E[m] is not None:
             v += E[m]
-    return v, (np.zeros_like(x) if d is None else d)
+    return v, d
 
 
 def _value(E, x):
@@ -674,7 +681,7 @@ def _value(E, x):
         n -= 1
     v = E[n]
     for m in range(n - 1, -1, -1):
-        v = v * x
+        v = v * x if m == n - 1 else np.multiply(v, x, out=v)   # a new array first, then in place
         if E[m] is not None:
             v += E[m]
     return v
