@@ -106,11 +106,17 @@ def spread(values: np.ndarray, rotation: bool = False) -> np.ndarray:
     return _spread(np.asarray(values, dtype=np.float64).transpose(2, 1, 0), rotation)
 
 
+def _chord_angle(chord):
+    """The rotation angle (radians, up to 2π) between unit quaternions ``chord`` = |q_a − q_b| apart:
+    ``4·asin(chord / 2)`` (the chord of a unit 4-sphere, twice, since a quaternion turns by 2×)."""
+    return 4.0 * np.arcsin(np.minimum(chord / 2.0, 1.0))
+
+
 def _spread(comps: np.ndarray, rotation: bool) -> np.ndarray:
     """:func:`spread` of component-major tracks ``(C, N, F)`` → ``(N,)``."""
     diagonal = np.sqrt(_sum_sq(np.ptp(comps, axis=-1)))
     if rotation:
-        return 4.0 * np.arcsin(np.minimum(diagonal / 2.0, 1.0))
+        return _chord_angle(diagonal)
     return diagonal
 
 
@@ -120,7 +126,7 @@ def _deviation(comps: np.ndarray, rotation: bool) -> np.ndarray:
     if rotation:
         sign = np.where(_dot(comps, first) < 0.0, -1.0, 1.0)
         chord = np.sqrt(_sum_sq(comps - sign * first).max(axis=0, initial=0.0))
-        return 4.0 * np.arcsin(np.minimum(chord / 2.0, 1.0))
+        return _chord_angle(chord)
     return np.sqrt(_sum_sq(comps - first).max(axis=0, initial=0.0))
 
 
@@ -368,7 +374,7 @@ def _group_deviations(values: np.ndarray, counts: np.ndarray, rotation: bool) ->
     if rotation:
         first *= np.where(_dot(comps, first) < 0.0, -1.0, 1.0)          # sign-aligned, as _deviation
     chord = np.sqrt(np.maximum.reduceat(_sum_sq(comps - first), starts))
-    out[keyed] = 4.0 * np.arcsin(np.minimum(chord / 2.0, 1.0)) if rotation else chord
+    out[keyed] = _chord_angle(chord) if rotation else chord
     return out
 
 

@@ -187,7 +187,7 @@ class Graph:
         self._cache: dict[Task, dict[str, Any]] = {}
         self._deps_cache: dict[Task, dict[Task, tuple[Connection, ...]]] = {}
         self._plan_cache: dict[tuple, _Plan] = {}
-        self._plug_cache: dict[str, PlugRef] = {}  # resolved plug names, until a node comes or goes
+        self._plug_cache: dict[str, PlugRef] = {}  # resolved plug names, until a node or attribute comes or goes
         self._animated_version = 0
         self.compute_count = 0
 
@@ -260,6 +260,7 @@ class Graph:
         node.dynamic[attr_name] = attr
         node._tables = None
         self._plan_cache.clear()
+        self._plug_cache.clear()  # a new attribute's children may shadow a cached component name
 
     # ------------------------------------------------------------------ plugs
     def _node(self, name: str) -> _Node:

@@ -758,7 +758,6 @@ class _ClosestTriangleGrid:
     def closest(self, qc, slot: np.ndarray) -> np.ndarray:
         """Closest face (n,) to points ``qc`` (components (3, n)) among their cells' (``slot``
         (n,)) candidates: the smallest distance, the lowest face index among equals."""
-        mesh = self.mesh
         if not len(slot):
             return np.zeros(0, dtype=np.int64)
         # Points taken in the order of their cells: every gather from the (large) cell and

@@ -309,9 +309,9 @@ def _evaluate_inside(q, t, v, in_slope, out_slope, out_types, in_types):
         # jumps to the next key's value just after the first key
         value = np.where(_per_key(stepnext[k], components) & (s > 0), v[k + 1], value)
     # exactly on the last key (or past it, after clipping): the last key's value
-    last = q >= t[-1]
-    if last.any():
-        value[last] = v[-1]
+    at_end = q >= t[-1]
+    if at_end.any():
+        value[at_end] = v[-1]
     return value
 
 

@@ -1405,9 +1405,8 @@ class FramedArcLength:
         moving = np.ones(n_span, dtype=bool) if moving is None else moving
         # C' per span (d, ·, p, ·): the moving spans for every frame, the others from the first
         h = 1.0 / sp.inv_h
-        factor = np.arange(1, kn.degree + 1)[None, :, None] * sp.inv_h[:, None, None]   # (S, p, 1)
         mv = np.flatnonzero(moving)
-        self._planes = span_planes[:, mv, 1:] * factor[mv]                               # (d, M, p, F)
+        self._planes = _differentiate_planes(span_planes, kn)[:, mv]                     # (d, M, p, F)
         self._squares = _square_coefficients(self._planes)                               # (M, 2p-1, F), (M, F)
         self._sp, self._moving, self._frames = sp, moving, n_frames
         self._slot = np.cumsum(moving) - 1                                               # span → moving index

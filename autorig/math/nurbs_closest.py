@@ -31,6 +31,7 @@ from math import comb
 
 import numpy as np
 
+from autorig.math.components import components_dot
 from autorig.math.nurbs import (_bezier_rows, _prepare, _sample_params, _span_polys, _SurfaceQueries,
                                 basis_functions)
 
@@ -55,11 +56,6 @@ def ruled_direction(cvs_shape, degree_u: int, degree_v: int, weights, periodic_u
     if degree_v == 1 and n_v == 2:
         return 1
     return None
-
-
-def _dot(a, b):
-    """Σ over the leading coordinate axis: a, b (3, …) → (…)."""
-    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 
 
 def _floor(points):
@@ -239,10 +235,10 @@ class RuledClosest:
         out = np.empty((self._ROWS, len(v)))
         out[self._V] = v
         w = self.qt[:, rows] - a
-        dd = _dot(d, d)
+        dd = components_dot(d, d)
         live = dd > 1e-300
         dd_safe = np.where(live, dd, 1.0)
-        t = np.clip(_dot(w, d) / dd_safe, 0.0, 1.0)
+        t = np.clip(components_dot(w, d) / dd_safe, 0.0, 1.0)
         t[~live] = 0.0
         r = out[self._R]
         np.subtract(t * d, w, out=r)                                           # S − q
@@ -250,12 +246,12 @@ class RuledClosest:
         np.add(a1, t * d1, out=sv)
         np.add(a2, t * d2, out=svv)
         out[self._D], out[self._D1] = d, d1
-        svsv = _dot(sv, sv)
-        b = np.where(live & (t > 0.0) & (t < 1.0), _dot(d, sv) + _dot(d1, r), 0.0)
+        svsv = components_dot(sv, sv)
+        b = np.where(live & (t > 0.0) & (t < 1.0), components_dot(d, sv) + components_dot(d1, r), 0.0)
         out[self._T], out[self._DD], out[self._B], out[self._SVSV] = t, dd_safe, b, svsv
-        out[self._G] = _dot(sv, r)
-        out[self._H] = svsv + _dot(svv, r) - b * b / dd_safe
-        out[self._F] = _dot(r, r)
+        out[self._G] = components_dot(sv, r)
+        out[self._H] = svsv + components_dot(svv, r) - b * b / dd_safe
+        out[self._F] = components_dot(r, r)
         return out
 
     # ---- Newton
@@ -297,7 +293,7 @@ class RuledClosest:
                 dt = np.clip(sk[T] - sk[B] * dv / sk[DD], 0.0, 1.0) - sk[T]
                 d, d1, sv, svv = sk[D], sk[D1], sk[SV], sk[SVV]
                 res = sk[R] + d * dt + sv * dv + 0.5 * svv * dv * dv + d1 * dt * dv
-                f = _dot(res, res)
+                f = components_dot(res, res)
                 take = f <= sk[F] + 1e-13 * (1.0 + sk[F])
                 new = sk[:, take]
                 new[V] += dv[take]
@@ -612,14 +608,14 @@ class RuledFrames:
             qt = self.qt if sub is None else self.qt[:, sub]
             (a, a1, a2), (d, d1, d2) = self.evaluate(sub, v, 2)
             w = qt - a
-            dd = _dot(d, d)
+            dd = components_dot(d, d)
             live = dd > 1e-300
             dd = np.where(live, dd, 1.0)
-            t = np.clip(_dot(w, d) / dd, 0.0, 1.0)
+            t = np.clip(components_dot(w, d) / dd, 0.0, 1.0)
             t[~live] = 0.0
             r = t * d - w                                                      # S − q
             sv = a1 + t * d1
-            f = _dot(r, r)
+            f = components_dot(r, r)
             hit = f <= self.on_surface2
             state = out[:, at]
             state[0], state[1], state[2], state[3] = t, v, f, hit
@@ -629,11 +625,11 @@ class RuledFrames:
                 break
             # the Newton step on F(v) for every row (those on the surface are not updated)
             svv = a2 + t * d2
-            svsv = _dot(sv, sv)
-            b = np.where(live & (t > 0.0) & (t < 1.0), _dot(d, sv) + _dot(d1, r), 0.0)
-            h = svsv + _dot(svv, r) - b * b / dd
+            svsv = components_dot(sv, sv)
+            b = np.where(live & (t > 0.0) & (t < 1.0), components_dot(d, sv) + components_dot(d1, r), 0.0)
+            h = svsv + components_dot(svv, r) - b * b / dd
             curved = h > 0.0
-            g = _dot(sv, r)
+            g = components_dot(sv, r)
             step = g / np.where(curved, h, 1.0)
             stalled = ~curved | (f - g * step > 0.25 * f)
             new_v = np.clip(v - step, self.kv.lo, self.kv.hi)
@@ -642,7 +638,7 @@ class RuledFrames:
                 dv = new_v - v
                 dt = np.clip(t - b * dv / dd, 0.0, 1.0) - t
                 res = r + d * dt + sv * dv + 0.5 * svv * dv * dv + d1 * dt * dv
-                fs = _dot(res, res)
+                fs = components_dot(res, res)
                 taylor_state = np.concatenate([(t + dt)[None], new_v[None], fs[None], (fs <= self.on_surface2)[None],
                                                res + qt, d + d1 * dv, sv + svv * dv + d1 * dt])
                 np.copyto(state, taylor_state, where=small)

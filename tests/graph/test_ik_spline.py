@@ -417,6 +417,34 @@ def test_advanced_twist_without_an_up_keeps_the_transported_frames_as_the_genera
         np.testing.assert_allclose(fast, solve(True, axis), atol=1e-7)   # degrees
 
 
+def test_advanced_twist_with_the_relative_up_type_keeps_the_transported_frames():
+    # dWorldUpType "relative": advanced twist leaves the transported frames as they are, so the
+    # chain solves as with twist control off (this used to fail: the transported frames were
+    # only computed on demand and the relative type never asked for them)
+    F, n = 6, 5
+    rng = np.random.default_rng(45)
+    cvs = np.tile(np.stack([np.linspace(0, 8, 6), np.zeros(6), np.zeros(6)], -1), (F, 1, 1))
+    cvs[:, 1:, 1:] += rng.normal(size=(F, 5, 2)) * 0.3
+
+    def solve(advanced):
+        g = Graph()
+        g.create_node("ikHandle", "k")
+        g.set_attr("k.solver", "ikSplineSolver")
+        for i in range(n):
+            g.set_attr(f"k.joint[{i}].jointTranslate", (0.0, 0.0, 0.0) if i == 0 else (1.5, 0.0, 0.0))
+            g.set_attr(f"k.joint[{i}].jointOrient", (0.0, 0.0, 7.0 * i))
+        g.set_attr("k.inCurve", NurbsCurveData.uniform(cvs, 3))
+        g.set_attr("k.dTwistControlEnable", advanced)
+        g.set_attr("k.dWorldUpType", "relative")
+        plugs = [f"k.outRotate[{i}]" for i in range(n - 1)]
+        out = g.evaluate(plugs)
+        return np.stack([np.asarray(out[p]) for p in plugs], 1)
+
+    relative = solve(True)
+    assert np.all(np.isfinite(relative)) and np.abs(relative).max() > 1.0    # the chain really bends
+    np.testing.assert_allclose(relative, solve(False), atol=1e-9)           # degrees
+
+
 def test_advanced_twist_end_up_along_the_bones_keeps_the_start_up():
     # vectorStartEnd with the end up along the (straight) chain: it has no part ⟂ the bones,
     # so there is nothing to turn toward and every joint keeps the start up (+Y)

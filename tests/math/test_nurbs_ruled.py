@@ -88,6 +88,19 @@ def test_ruled_direction_is_chosen_from_the_data():
     assert nc.ruled_direction((10, 2, 7, 3), 1, 3, None, False, False) is None       # animated
 
 
+
+def _assert_consistent(cvs, ku, kv, du, dv, q, u, v, pos, dist, s_u, s_v):
+    """A closest-point result agrees with itself: ``pos`` is the surface at (u, v) inside the domain,
+    ``dist`` is |pos − q| and the partials are the surface's (re-evaluated independently)."""
+    (ulo, uhi), (vlo, vhi) = nb.knot_domain(ku, du), nb.knot_domain(kv, dv)
+    np.testing.assert_allclose(pos, nb.surface_point(cvs, ku, kv, du, dv, u, v), atol=1e-12)
+    np.testing.assert_allclose(dist, np.linalg.norm(pos - q, axis=-1), atol=1e-12)
+    d = nb.surface_derivatives(cvs, ku, kv, du, dv, u, v, 1)
+    scale = np.abs(d[1, 0]).max() + np.abs(d[0, 1]).max()
+    np.testing.assert_allclose(s_u, d[1, 0], atol=1e-8 * scale)
+    np.testing.assert_allclose(s_v, d[0, 1], atol=1e-8 * scale)
+    assert np.all((u >= ulo) & (u <= uhi) & (v >= vlo) & (v <= vhi))
+
 @pytest.mark.parametrize("make", SURFACES)
 def test_ruled_closest_point_vs_brute_force(make):
     """Global, exact and finite on every kind of ruled surface, for on-, near- and off-surface
@@ -105,13 +118,7 @@ def test_ruled_closest_point_vs_brute_force(make):
             assert np.all(np.isfinite(x))
         assert np.all(dist <= brute + 1e-9)
         assert np.all(dist[:n_on] < 1e-9)
-        np.testing.assert_allclose(pos, nb.surface_point(cvs, ku, kv, du, dv, u, v), atol=1e-12)
-        np.testing.assert_allclose(dist, np.linalg.norm(pos - q, axis=-1), atol=1e-12)
-        d = nb.surface_derivatives(cvs, ku, kv, du, dv, u, v, 1)
-        scale = np.abs(d[1, 0]).max() + np.abs(d[0, 1]).max()
-        np.testing.assert_allclose(s_u, d[1, 0], atol=1e-8 * scale)
-        np.testing.assert_allclose(s_v, d[0, 1], atol=1e-8 * scale)
-        assert np.all((u >= ulo) & (u <= uhi) & (v >= vlo) & (v <= vhi))
+        _assert_consistent(cvs, ku, kv, du, dv, q, u, v, pos, dist, s_u, s_v)
 
 
 @pytest.mark.parametrize("make", SURFACES)

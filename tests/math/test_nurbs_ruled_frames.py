@@ -11,7 +11,7 @@ from autorig.graph.data import NurbsSurfaceData
 from autorig.math import nurbs as nb
 from autorig.math import nurbs_closest as nc
 
-from tests.math.test_nurbs_ruled import _bilinear, _collapsed, _ribbon, _transposed, _u_shape
+from tests.math.test_nurbs_ruled import _assert_consistent, _bilinear, _collapsed, _ribbon, _transposed, _u_shape
 
 SURFACES = [_ribbon, _transposed, _u_shape, _collapsed, _bilinear]
 FRAMES = 8
@@ -113,13 +113,7 @@ def test_animated_ruled_closest_point_vs_brute_force(make):
         assert np.all(dist[sound_here] <= brute[sound_here] + 1e-9)
         assert np.all(dist[on & sound] < 1e-9)
         np.testing.assert_allclose(dist[sound_here], general[sound_here], atol=1e-9)
-        np.testing.assert_allclose(pos, nb.surface_point(cv, ku, kv, du, dv, u, v), atol=1e-12)
-        np.testing.assert_allclose(dist, np.linalg.norm(pos - q, axis=-1), atol=1e-12)
-        d = nb.surface_derivatives(cv, ku, kv, du, dv, u, v, 1)
-        scale = np.abs(d[1, 0]).max() + np.abs(d[0, 1]).max()
-        np.testing.assert_allclose(s_u, d[1, 0], atol=1e-8 * scale)
-        np.testing.assert_allclose(s_v, d[0, 1], atol=1e-8 * scale)
-        assert np.all((u >= ulo) & (u <= uhi) & (v >= vlo) & (v <= vhi))
+        _assert_consistent(cv, ku, kv, du, dv, q, u, v, pos, dist, s_u, s_v)
 
 
 def _frames_search(anim, frames, q, make):

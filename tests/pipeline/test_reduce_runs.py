@@ -8,7 +8,7 @@ import numpy as np
 
 import autorig.anim.reduce as reduce
 from autorig.anim.reduce import Hierarchy, compose_world, local_columns, still_locals
-from autorig.math import compose_trs, quat_from_axis_angle, quat_make_continuous
+from autorig.math import compose_trs, quat_from_axis_angle, quat_make_continuous, quat_slerp
 
 
 def test_parent_slices_cut_where_the_parents_stop_repeating_or_counting():
@@ -78,6 +78,16 @@ def test_play_keys_leaves_its_input_and_plays_in_place_alike():
     reduce._play_in_place(in_place, mask.reshape(-1), True)
     np.testing.assert_array_equal(in_place.reshape(comps.shape), played)
     np.testing.assert_array_equal(played[:, mask], comps[:, mask])          # keys keep their values
+    # independently: every frame between keys is the short-arc slerp of the keys around it
+    for n in range(comps.shape[1]):
+        keys = np.flatnonzero(mask[n])
+        frames = np.flatnonzero(~mask[n])
+        b = np.searchsorted(keys, frames)
+        a_key, b_key = keys[b - 1], keys[b]
+        t = (frames - a_key) / (b_key - a_key)
+        qa, qb = rot[a_key, n], rot[b_key, n]
+        qb = np.where(np.sum(qa * qb, axis=-1, keepdims=True) < 0.0, -qb, qb)
+        np.testing.assert_allclose(played[:, n, frames].T, quat_slerp(qa, qb, t), atol=1e-12)
 
 
 def test_reach_is_the_same_whether_the_roots_come_first_or_not():

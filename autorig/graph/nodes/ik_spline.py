@@ -1427,6 +1427,8 @@ def _solve_framed(chain, inp, model: PowerBasisCurve, lengths, scale, pim):
             for k in range(J - 1):
                 if twists[k] is not None and not constant[k]:
                     mats[k] = _mm(mats[k], _matrix_c(twists[k]))
+    if advanced and mats is None:          # the relative up type: the transported frames stay
+        bends = transport()[3]
     rot = np.empty((J - 1, F, 3))          # joint-major: each joint's outRotate is contiguous
     for k in range(J - 1):
         order = int(chain.rotate_order[k])
