@@ -2555,7 +2555,7 @@ def closest_point_on_surface(cvs, knots_u, knots_v, degree_u: int, degree_v: int
     closed form, 1-D Newton in the other and convexity certificates; only the queries they
     cannot settle get the search above. An animated one (a skinned ribbon, one CV set per
     frame) takes the same 1-D Newton on each query's own frame
-    (:func:`autorig.math.nurbs_closest.solve_ruled_frames`): the queries it brings onto the
+    (:func:`autorig.math.nurbs_closest_frames.solve_ruled_frames`): the queries it brings onto the
     surface are settled (the on-surface shortcut below), the others get the search above.
     """
     cvs = np.asarray(cvs, dtype=np.float64)
@@ -2567,15 +2567,15 @@ def closest_point_on_surface(cvs, knots_u, knots_v, degree_u: int, degree_v: int
         w = w0 if cv.ndim == 3 else np.broadcast_to(w0, lead + w0.shape[-2:]).reshape(cv.shape[:-1])
     if guess is not None:
         guess = tuple(np.broadcast_to(np.asarray(g, dtype=np.float64), lead).reshape(-1) for g in guess)
-    from autorig.math import nurbs_closest      # (imports this module)
+    from autorig.math import nurbs_closest, nurbs_closest_frames      # (they import this module)
     ruled = nurbs_closest.ruled_direction(cv.shape[-3:], int(degree_u), int(degree_v), w, periodic_u, periodic_v)
     if ruled is not None and cv.ndim == 3:      # degree 1 with 2 CVs in one direction: a 1-D problem
         u, v, pos, dist2, part = nurbs_closest.solve_ruled(cv, q, knots_u, knots_v, int(degree_u), int(degree_v),
                                                            ruled, samples_per_span, iterations, guess)
     elif ruled is not None:     # an animated ribbon: the 1-D solve for queries on it, per frame
-        u, v, pos, dist2, part = nurbs_closest.solve_ruled_frames(cv, q, knots_u, knots_v, int(degree_u),
-                                                                  int(degree_v), ruled, samples_per_span,
-                                                                  iterations, guess)
+        u, v, pos, dist2, part = nurbs_closest_frames.solve_ruled_frames(cv, q, knots_u, knots_v, int(degree_u),
+                                                                         int(degree_v), ruled, samples_per_span,
+                                                                         iterations, guess)
     else:
         search = _SurfaceQueries(cv, w, q, knots_u, knots_v, int(degree_u), int(degree_v), periodic_u, periodic_v,
                                  samples_per_span, iterations)

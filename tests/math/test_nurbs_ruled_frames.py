@@ -1,4 +1,4 @@
-"""Closest point on an animated ruled surface (autorig.math.nurbs_closest.RuledFrames /
+"""Closest point on an animated ruled surface (autorig.math.nurbs_closest_frames.RuledFrames /
 solve_ruled_frames): each query on its own frame's ribbon. Checked frame by frame against
 independent brute force (dense sampling of ``surface_point``, then the best sample refined
 by a dense local grid), ``surface_derivatives``, and the general search
@@ -9,7 +9,7 @@ import pytest
 
 from autorig.graph.data import NurbsSurfaceData
 from autorig.math import nurbs as nb
-from autorig.math import nurbs_closest as nc
+from autorig.math import nurbs_closest_frames as ncf
 
 from tests.math.test_nurbs_ruled import _assert_consistent, _bilinear, _collapsed, _ribbon, _transposed, _u_shape
 
@@ -122,7 +122,7 @@ def _frames_search(anim, frames, q, make):
     rows = anim[frames] if linear == 0 else np.swapaxes(anim[frames], -3, -2)
     knots, degree = (kv, dv) if linear == 0 else (ku, du)
     on2 = (1e-11 * np.abs(anim).max()) ** 2
-    return nc.RuledFrames(rows, q, knots, degree, on2), knots, degree, linear
+    return ncf.RuledFrames(rows, q, knots, degree, on2), knots, degree, linear
 
 
 @pytest.mark.parametrize("make", SURFACES)
