@@ -23,10 +23,19 @@ distance: cells whose bound comes no nearer than the result cannot hold a closer
 
 Queries neither settles (F nearly flat at its minimum: a query near the centre of curvature)
 get the general 2-D search of :mod:`autorig.math.nurbs` (its result kept where closer).
+
+A voxel grid (:class:`_Voxels`, built once per surface for the first batch of thousands of
+queries; the surface's share of the work, :class:`_RuledShape`, is cached by content) does
+the certificate's work ahead of the queries: for each voxel, the run of cells that can hold
+the closest point of any query in it and whether F is convex there for all of them. A query in
+such a settled voxel gets bracketed Newton inside that run from the voxel's first-order model
+of the answer (:meth:`RuledClosest.settle`: about two evaluations, no bounds per query); the
+others take the path above.
 """
 
 from __future__ import annotations
 
+from functools import lru_cache
 from math import comb
 
 import numpy as np
@@ -37,6 +46,7 @@ from autorig.math.nurbs import _bezier_rows, _prepare, _sample_params, _span_pol
 __all__ = ["ruled_direction", "RuledClosest", "solve_ruled"]
 
 _EPS = 1e-300
+_GRID_QUERIES = 2048        # the batch size that builds a surface's voxel grid (see _RuledShape.voxels)
 
 
 def ruled_direction(cvs_shape, degree_u: int, degree_v: int, weights, periodic_u: bool,
@@ -135,22 +145,109 @@ class _Cells:
         return np.where(ok & (c0 > 0.0), reach, -1.0)
 
 
-class RuledClosest:
-    """Closest-point search of N queries ``q`` (N, 3) on one ruled surface.
+class _Voxels:
+    """A grid of cubic voxels over a ruled surface's bounding box grown by 15 % of its diagonal
+    (about ``budget`` voxels), and for each voxel the run of cells (the coarse ones ``times``
+    finer) that holds the closest point of every query in it, where F is convex over that run
+    for all of them. (Measured on the biped's ribbon: 8,192 voxels over cells 4 times finer
+    settle ~99 % of queries near it and ~63 % of those in a box around it, built in ~60 ms.)
 
-    ``cv`` (2, n, 3) with the linear direction first; ``knots_t``/``knots`` and ``degree`` the linear and curved directions'
-    Maya knots, the curved one's degree. Parameters: t in the linear direction's domain,
-    v in the curved one's.
-    """
+    Every query in a voxel (centre m, half diagonal δ) is within ``d_c + δ`` of cell c's mid
+    ruling (d_c = |m − mid segment|: a ruling of the surface), so within ``min_c d_c + δ`` of
+    the surface, and no nearer than ``d_c − δ − ρ_c`` to the strip over cell c: the cells where
+    that lower bound comes below the upper one may hold the closest point. Their run
+    [first, last] (with the cells between) is settled when it lies in one C¹ piece and F is
+    convex on each of its cells for every query in the voxel: the residual bound
+    ``d_c + δ + ρ_c`` stays below the cell's reach (:meth:`_Cells._convex_reach`), or the
+    curvature floor of :meth:`RuledClosest._curvature_floor` at m, less what moving the query
+    by δ can take off its κ (``M_vv·δ``), is positive. Newton kept inside the run
+    (:meth:`RuledClosest.settle`) then ends at the global minimum.
 
-    def __init__(self, cv, q, knots_t, knots, degree: int, iterations: int = 30):
-        self.q = q
-        self.qt = np.ascontiguousarray(q.T)                                    # (3, N)
+    ``lo``/``hi`` (V,) the runs' v-intervals (NaN where the voxel is not settled); Newton's
+    start ``start + slope·q`` (V,), (V, 3): the first-order model of the closest v about the
+    centre (see :meth:`_fit_starts`)."""
+
+    def __init__(self, shape: "_RuledShape", budget: int = 8192, times: int = 4):
+        lo, hi, scale = shape.lo, shape.hi, shape.scale
+        margin = 0.15 * float(np.sqrt(np.sum((hi - lo) ** 2))) + 1e-9 * (scale + 1.0)
+        self.origin = lo - margin
+        extent = hi - lo + 2.0 * margin
+        self.size = float(np.prod(extent) / budget) ** (1.0 / 3.0)
+        self.dims = np.maximum(np.ceil(extent / self.size), 1).astype(np.int64)
+        axes = [self.origin[k] + (np.arange(self.dims[k]) + 0.5) * self.size for k in range(3)]
+        m = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)               # (V, 3) centres
+        search = RuledClosest(shape.cv, m, shape.knots_t, shape.knots, shape.p)
+        cells = search.cells if times == 1 or shape.p == 1 else search.finer(times)
+        # (a query on a voxel's face may round into its neighbour: a little slack)
+        half = 0.5 * np.sqrt(3.0) * self.size * (1.0 + 1e-9) + 1e-12 * (scale + 1.0)
+        everyone = np.arange(len(m))
+        low = search._mid_distance(everyone, cells)                                      # (V, C) d_c >= low
+        upper = low.min(axis=1) + search.pad + half
+        near = low - half - cells.rho < upper[:, None]
+        c = low.shape[1]
+        first = np.argmax(near, axis=1)
+        last = c - 1 - np.argmax(near[:, ::-1], axis=1)
+        bound = low + half                                                               # |q − mid| <= bound + pad
+        convex = bound * (1.0 + 1e-12) + search.pad + cells.rho < cells.reach            # by the reach
+        settled = cells.piece[first] == cells.piece[last]
+        # The rest of each run's cells get the curvature floor, from the run's ends inwards (the
+        # farthest cells fail first), only while the voxel is still settled.
+        for j in range(int((last - first).max(initial=-1)) // 2 + 1):
+            for end in (first + j, last - j):
+                k = np.flatnonzero(settled & (first + j <= last - j))
+                kc = end[k]
+                check = ~convex[k, kc]
+                k, kc = k[check], kc[check]
+                if len(k):
+                    floor = search._curvature_floor(cells, k, kc, bound[k, kc])
+                    settled[k[~(floor - cells.m_vv[kc] * half * (1.0 + 1e-9) > 0.0)]] = False
+        self.lo = np.where(settled, cells.breaks[first], np.nan)
+        self.hi = np.where(settled, cells.breaks[last + 1], np.nan)
+        self.start = cells.mids[np.argmin(low, axis=1)]
+        self.slope = np.zeros((len(m), 3))
+        self._fit_starts(search, np.flatnonzero(settled))
+
+    def _fit_starts(self, search: "RuledClosest", k):
+        """Make ``start`` + ``slope``·q the first-order model of the closest v about the centres
+        of voxels ``k`` (the queries of ``search``: all centres): v* there, and
+        dv*/dq = (S_v − (b/a)·S_t) / (F''/2) (the implicit function theorem on the 2-D
+        stationarity; b = 0 where t is held), none at the domain's ends."""
+        if not len(k):
+            return
+        v = search.settle(k, self.start[k], self.lo[k], self.hi[k])[1]
+        st = search._state(k, v)
+        h = st[search._H]
+        free = (h > 0.0) & (v > search.vlo) & (v < search.vhi)
+        slope = (st[search._SV] - st[search._B] / st[search._DD] * st[search._D]) / np.where(free, h, 1.0)
+        slope[:, ~free] = 0.0
+        self.slope[k] = slope.T
+        self.start[k] = v - np.einsum("kd,kd->k", self.slope[k], search.q[k])
+
+    def starts(self, where, q):
+        """(n,) Newton's start for queries q (n, 3) in voxels ``where`` (n,)."""
+        return self.start[where] + np.einsum("nd,nd->n", self.slope[where], q)
+
+    def locate(self, q):
+        """(N,) the voxel of each query q (N, 3) in the grid's flat order, −1 outside it."""
+        ijk = np.floor((q - self.origin) / self.size)
+        inside = np.all((ijk >= 0) & (ijk < self.dims), axis=1)
+        ijk = ijk.astype(np.int64)
+        flat = (ijk[:, 0] * self.dims[1] + ijk[:, 1]) * self.dims[2] + ijk[:, 2]
+        return np.where(inside, flat, -1)
+
+
+class _RuledShape:
+    """What every search on one ruled surface shares, whatever its queries (built once per
+    surface, see :func:`_ruled_shape`): the curves' span coefficients, the C⁰ breaks, the
+    cells of the bounds (4 and 16 times finer ones on first use) and the voxel grid
+    (:class:`_Voxels`, on first use). Arguments as :class:`RuledClosest`'s."""
+
+    def __init__(self, cv, knots_t, knots, degree: int):
         self.kv = _prepare(knots, degree)
         kt = _prepare(knots_t, 1)
         self.tlo, self.tspan = kt.lo, kt.hi - kt.lo
         self.vlo, self.vhi = self.kv.lo, self.kv.hi
-        self.p, self.iterations = int(degree), iterations
+        self.p = int(degree)
         pts = np.concatenate([cv[..., 0, :, :], cv[..., 1, :, :]], axis=-1)     # (n, 6)
         n_cv = pts.shape[-2]
         # Power coefficients of A and B on every span: (6, S, p+1).
@@ -161,22 +258,20 @@ class RuledClosest:
             to_power[k, :, sp.first[k]:sp.first[k] + self.p + 1] = sp.coeff[k]
         planes = np.ascontiguousarray(pts.T)                                   # (6, n)
         self.table = (planes @ to_power.reshape(-1, n_cv).T).reshape(6, -1, self.p + 1)
-        self.on_surface2 = (1e-11 * float(np.abs(cv).max(initial=0.0) + 1e-300)) ** 2
-        # Roundoff of |q|² − 2q·m + |m|² (m in the CVs' hull), and what it adds to a distance
-        # bound from above: |q − m| <= low + pad for the lower bound ``low`` of _mid_distance.
-        scale2 = float(np.einsum("nd,nd->n", q, q).max(initial=0.0)) + 3.0 * float(np.abs(cv).max(initial=0.0)) ** 2
-        self.slack2 = 1e-12 * scale2
-        self.pad = np.sqrt(2.0 * self.slack2) + 1e-12
+        self.scale = float(np.abs(cv).max(initial=0.0))
+        self.on_surface2 = (1e-11 * (self.scale + 1e-300)) ** 2
         # The curves are only C⁰ at a knot of multiplicity >= p (every break of a polyline).
         k = np.asarray(knots, dtype=np.float64)
         inner = self.span_breaks[1:-1]
         self.kinks = inner[np.count_nonzero(k[None, :] == inner[:, None], axis=1) >= self.p]
-        self.knots, self.planes = knots, planes
+        self.knots, self.planes = np.array(knots, dtype=np.float64), planes
+        self.lo, self.hi = cv.reshape(-1, 3).min(axis=0), cv.reshape(-1, 3).max(axis=0)
+        self.cv, self.knots_t = np.array(cv, dtype=np.float64), np.array(knots_t, dtype=np.float64)
         # The cells of the bounds: each span cut into 8 (a linear span is flat: whole); for the
         # queries those leave open, 4 and 16 times finer ones (built on first use).
         self.cells = self._level(8 if self.p > 1 else 1)
         self._finer = {}
-        self._mids = None
+        self._voxels = None
 
     def finer(self, times: int) -> _Cells | None:
         """The cells ``times`` finer than :attr:`cells` (None for a polyline: it has no finer)."""
@@ -192,6 +287,57 @@ class RuledClosest:
         m = _bezier_rows(self.kv, pieces)                                      # (C(p+1), n)
         nets = np.moveaxis((self.planes @ m.T).reshape(6, len(breaks) - 1, self.p + 1), 0, -1)
         return _Cells(nets, breaks, self.p, self.kinks)
+
+    def voxels(self, queries: int) -> _Voxels | None:
+        """The voxel grid, built for the first batch of at least ``_GRID_QUERIES`` queries (it
+        pays for itself over thousands of queries), then kept for every batch; None before."""
+        if self._voxels is None and queries >= _GRID_QUERIES:
+            self._voxels = _Voxels(self)
+        return self._voxels
+
+
+@lru_cache(maxsize=32)
+def _ruled_shape_cached(cv_bytes: bytes, n: int, kt_bytes: bytes, k_bytes: bytes, degree: int) -> _RuledShape:
+    cv = np.frombuffer(cv_bytes, dtype=np.float64).reshape(2, n, 3)
+    return _RuledShape(cv, np.frombuffer(kt_bytes, dtype=np.float64), np.frombuffer(k_bytes, dtype=np.float64),
+                       degree)
+
+
+def _ruled_shape(cv, knots_t, knots, degree: int) -> _RuledShape:
+    """The :class:`_RuledShape` of a surface, cached by its content (CVs, knots, degree): a
+    constant surface evaluated chunk after chunk, or graph after graph, builds it once."""
+    def raw(x):
+        return np.ascontiguousarray(x, dtype=np.float64).tobytes()
+    return _ruled_shape_cached(raw(cv), np.shape(cv)[-2], raw(knots_t), raw(knots), int(degree))
+
+
+class RuledClosest:
+    """Closest-point search of N queries ``q`` (N, 3) on one ruled surface.
+
+    ``cv`` (2, n, 3) with the linear direction first; ``knots_t``/``knots`` and ``degree`` the linear and curved directions'
+    Maya knots, the curved one's degree. Parameters: t in the linear direction's domain,
+    v in the curved one's. The surface's share (:class:`_RuledShape`) comes from a cache.
+    """
+
+    def __init__(self, cv, q, knots_t, knots, degree: int, iterations: int = 30):
+        self.shape = shape = _ruled_shape(cv, knots_t, knots, degree)
+        self.q = q
+        self.qt = np.ascontiguousarray(q.T)                                    # (3, N)
+        self.iterations = iterations
+        self.kv, self.tlo, self.tspan, self.vlo, self.vhi, self.p = (
+            shape.kv, shape.tlo, shape.tspan, shape.vlo, shape.vhi, shape.p)
+        self.span_breaks, self.inv_h, self.n_span, self.table = shape.span_breaks, shape.inv_h, shape.n_span, shape.table
+        self.on_surface2, self.kinks, self.cells = shape.on_surface2, shape.kinks, shape.cells
+        # Roundoff of |q|² − 2q·m + |m|² (m in the CVs' hull), and what it adds to a distance
+        # bound from above: |q − m| <= low + pad for the lower bound ``low`` of _mid_distance.
+        scale2 = float(np.einsum("nd,nd->n", q, q).max(initial=0.0)) + 3.0 * shape.scale ** 2
+        self.slack2 = 1e-12 * scale2
+        self.pad = np.sqrt(2.0 * self.slack2) + 1e-12
+        self._mids = None
+
+    def finer(self, times: int) -> _Cells | None:
+        """The cells ``times`` finer than :attr:`cells` (None for a polyline: it has no finer)."""
+        return self.shape.finer(times)
 
     # ---- evaluation
     def evaluate(self, v, at=None):
@@ -340,6 +486,88 @@ class RuledClosest:
         pos = out[R] + self.qt[:, rows]
         return out[T], out[V], pos.T, out[F], converged, out[D].T, out[SV].T
 
+    def settle(self, rows, v0, lo, hi):
+        """Newton for queries ``rows`` whose F is convex on their intervals [lo, hi] (n,) each,
+        which hold their global minima (a settled voxel's run): from v0 (n,), every step kept
+        inside the bracket [lo, hi] that F' narrows (a step that leaves it goes to the bracket's
+        end where F' was not seen yet, else halfway there), so no line search; a step below
+        1e-6 of the domain (1e-7 within 1e-5 of the coordinate scale from the surface) is taken on
+        the second-order Taylor expansion as in :meth:`newton`. Returns as :meth:`newton`
+        (``converged`` False where 30 steps did not do)."""
+        span = self.vhi - self.vlo
+        # (next to the surface the Taylor step's t, linear in dv, errs by ~dv² relative to a
+        # distance near 0: there only steps below 1e-7 of the domain)
+        tol, taylor, taylor_on = 1e-9 * span, 1e-6 * span, 1e-7 * span
+        near2 = self.on_surface2 * 1e12
+        n = len(rows)
+        t_out, v_out, f_out = np.empty(n), np.empty(n), np.empty(n)
+        r_out, d_out, sv_out = np.empty((3, n)), np.empty((3, n)), np.empty((3, n))
+        converged = np.zeros(n, dtype=bool)
+        active = np.arange(n)
+        lo, hi = np.array(lo, dtype=np.float64), np.array(hi, dtype=np.float64)
+        v = np.clip(v0, lo, hi)
+        lo_seen = np.zeros(n, dtype=bool)            # whether lo / hi are points F' was seen at
+        hi_seen = np.zeros(n, dtype=bool)
+        for _ in range(self.iterations):
+            s = self._state(rows[active], v)
+            g, h = s[self._G], s[self._H]
+            # the bracket: F' > 0 puts the minimum left of v, F' < 0 right of it
+            right, left = g > 0.0, g < 0.0
+            np.copyto(hi, v, where=right)
+            lo_seen |= left
+            np.copyto(lo, v, where=left)
+            hi_seen |= right
+            cand = v - g / np.where(h > 0.0, h, np.inf)
+            inside = (cand > lo) & (cand < hi) & (h > 0.0)
+            if not inside.all():        # out of the bracket: onto an end F' was not seen at, else halfway
+                end = np.where(right, lo, hi)
+                seen = np.where(right, lo_seen, hi_seen)
+                cand = np.where(inside, cand, np.where(seen, 0.5 * (v + end), end))
+            flat = g == 0.0                      # (a stationary point: no step)
+            if flat.any():
+                cand = np.where(flat, v, cand)
+                inside |= flat
+            dv = cand - v
+            small = np.abs(dv) <= np.where(inside, np.where(s[self._F] > near2, taylor, taylor_on), tol)
+            small |= s[self._F] <= self.on_surface2
+            if not small.any():
+                v = cand
+                continue
+            every = small.all()
+            k = slice(None) if every else np.flatnonzero(small)
+            dvk = np.where(s[self._F, k] <= self.on_surface2, 0.0, dv[k])
+            t, v_k, f, res, d, sv = self._taylor(s if every else s[:, k], dvk)
+            at = active[k]
+            t_out[at], v_out[at], f_out[at] = t, v_k, f
+            r_out[:, at], d_out[:, at], sv_out[:, at] = res, d, sv
+            converged[at] = True
+            if every:
+                active = active[:0]
+                break
+            keep = np.flatnonzero(~small)
+            active, v, lo, hi, lo_seen, hi_seen = (
+                active[keep], cand[keep], lo[keep], hi[keep], lo_seen[keep], hi_seen[keep])
+        if len(active):                          # (not converged: the last state as it is)
+            t_out[active], v_out[active], f_out[active] = s[self._T], s[self._V], s[self._F]
+            r_out[:, active], d_out[:, active], sv_out[:, active] = s[self._R], s[self._D], s[self._SV]
+        pos = r_out + self.qt[:, rows]
+        return t_out, v_out, pos.T, f_out, converged, d_out.T, sv_out.T
+
+    def _taylor(self, s, dv):
+        """The state ``s`` (K, n) moved by dv (n,) on its second-order Taylor expansion (t
+        following as its closed form's linearization, clamped): (t, v, F, r, D, S_v); rows where
+        that does not lower F stay where they are."""
+        T, B, DD, F = s[self._T], s[self._B], s[self._DD], s[self._F]
+        r, d, d1, sv, svv = s[self._R], s[self._D], s[self._D1], s[self._SV], s[self._SVV]
+        dt = np.clip(T - B * dv / DD, 0.0, 1.0) - T
+        res = r + d * dt + sv * dv + 0.5 * svv * dv * dv + d1 * (dt * dv)
+        f = components_dot(res, res)
+        stay = f > F + 1e-13 * (1.0 + F)
+        if stay.any():
+            dv, dt = np.where(stay, 0.0, dv), np.where(stay, 0.0, dt)
+            res, f = np.where(stay, r, res), np.where(stay, F, f)
+        return T + dt, s[self._V] + dv, f, res, d + d1 * dv, sv + svv * dv + d1 * dt
+
     # ---- the certificate
     def _mid_distance(self, rows, level=None):
         """(n, C) lower bounds on the distance from queries ``rows`` to the mid segment of each
@@ -440,8 +668,36 @@ class RuledClosest:
 
     # ---- searches
     def global_search(self, rows):
+        """The global minimum for queries ``rows``: (t, v, pos, F, certified, S_t, S_v) as
+        :meth:`newton`. A query in a settled voxel (:class:`_Voxels`) gets Newton kept inside
+        its voxel's run of cells, from the voxel's start; the others (and any that does not
+        converge) :meth:`cell_search_all`."""
+        vox = self.shape.voxels(len(rows))
+        if vox is None:
+            return self.cell_search_all(rows)
+        where = vox.locate(self.q[rows])
+        lo = np.where(where >= 0, vox.lo[where], np.nan)
+        easy = np.flatnonzero(~np.isnan(lo))
+        if not len(easy):
+            return self.cell_search_all(rows)
+        w = where[easy]
+        out = list(self.settle(rows[easy], vox.starts(w, self.q[rows[easy]]), lo[easy], vox.hi[w]))
+        if len(easy) == len(rows) and out[4].all():
+            return tuple(out)
+        hard = np.flatnonzero(np.isnan(lo))
+        if not out[4].all():
+            hard = np.sort(np.concatenate([hard, easy[~out[4]]]))
+        sub = self.cell_search_all(rows[hard])
+        full = []
+        for x, y in zip(out, sub):
+            z = np.empty((len(rows),) + x.shape[1:], dtype=x.dtype)
+            z[easy], z[hard] = x, y
+            full.append(z)
+        return tuple(full)
+
+    def cell_search_all(self, rows):
         """Newton from the middle of the cell whose mid segment comes nearest, for queries
-        ``rows``: (t, v, pos, F, certified, S_t, S_v) as :meth:`newton`."""
+        ``rows``, then the certificate and the cell searches: as :meth:`global_search`."""
         best = np.argmin(self._mid_distance(rows), axis=1)
         out = self.newton(rows, self.cells.mids[best], at=(self.cells, best))
         out = list(out[:4]) + [self.certify(rows, out[1], out[3], out[4])] + list(out[5:])

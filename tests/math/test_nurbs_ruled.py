@@ -210,3 +210,158 @@ def test_far_from_the_origin_the_answer_moves_with_the_surface():
     np.testing.assert_allclose(d1, d0, atol=5e-8)
     assert np.all(d1 <= _brute(_dense_points(cvs + shift, ku, kv, du, dv), q + shift) + 5e-8)
     np.testing.assert_allclose(pos, nb.surface_point(cvs + shift, ku, kv, du, dv, u, v), atol=1e-9)
+
+
+# ---- the voxel grid (batches of at least nc._GRID_QUERIES queries)
+
+def _coinciding():
+    """Both rows the same curve (D = 0 everywhere: the strip is a curve, t is free)."""
+    s = _spine()
+    return np.stack([s, s]), nb.uniform_maya_knots(2, 1), nb.uniform_maya_knots(7, 3), 1, 3
+
+
+def _kinked():
+    """A cubic ribbon with a triple interior knot (the rows only C⁰ there: F' may jump)."""
+    s = _spine(8, 0.6)
+    kv = np.array([0, 0, 0, 1, 1, 1, 2, 2, 2, 2], dtype=float)      # 8 CVs: spans 0-1, 1-2, C⁰ at 1
+    return np.stack([s - [0, 0.1, 0.5], s + [0, 0.1, 0.5]]), nb.uniform_maya_knots(2, 1), kv, 1, 3
+
+
+GRID_SURFACES = SURFACES + [_coinciding, _kinked]
+
+
+def _search_of(make, q):
+    cvs, ku, kv, du, dv = make()
+    direction = nc.ruled_direction(cvs.shape, du, dv, None, False, False)
+    rows_cv = cvs if direction == 0 else np.swapaxes(cvs, 0, 1)
+    knots_t, knots, degree = (ku, kv, dv) if direction == 0 else (kv, ku, du)
+    return nc.RuledClosest(rows_cv, q, knots_t, knots, degree), rows_cv, knots, degree
+
+
+def _curve_brute(rows_cv, knots, degree, q, n=4001):
+    """(N,) min over a dense v sampling of min_t |(1 − t)A(v) + tB(v) − q| (t in closed form,
+    clamped: exact for each v), in chunks: an upper bound on the true distance within ~|S_v|·dv."""
+    lo, hi = nb.knot_domain(knots, degree)
+    vs = np.linspace(lo, hi, n)
+    a, b = nb.curve_point(rows_cv[0], knots, degree, vs), nb.curve_point(rows_cv[1], knots, degree, vs)
+    d = b - a
+    dd = np.maximum(np.sum(d * d, -1), 1e-300)
+    out = []
+    for chunk in np.array_split(q, max(1, len(q) // 256)):
+        w = chunk[:, None, :] - a[None]
+        t = np.clip(np.sum(w * d, -1) / dd, 0, 1)
+        r = w - t[..., None] * d
+        out.append(np.sqrt(np.sum(r * r, -1).min(axis=1)))
+    return np.concatenate(out)
+
+
+def _grid_queries(make, rng, n=3000):
+    """On, near and around the surface, far outside the grid, and exactly on voxel faces,
+    edges and corners (points of the grid's lattice)."""
+    cvs, ku, kv, du, dv = make()
+    q, _ = _queries(cvs, ku, kv, du, dv, rng, 1200)
+    lo, hi = cvs.reshape(-1, 3).min(0), cvs.reshape(-1, 3).max(0)
+    box = rng.uniform(lo - 0.6, hi + 0.6, size=(n - len(q) - 300, 3))
+    far = rng.uniform(lo - 30.0, hi + 30.0, size=(100, 3))
+    probe, *_ = _search_of(make, q[:1])
+    vox = probe.shape.voxels(nc._GRID_QUERIES)
+    ijk = rng.integers(0, vox.dims + 1, size=(200, 3))
+    faces = vox.origin + ijk * vox.size
+    faces[:100, 0] = vox.origin[0] + rng.uniform(0, vox.dims[0] * vox.size, 100)     # faces and edges too
+    return np.concatenate([q, box, far, faces])
+
+
+@pytest.mark.parametrize("make", GRID_SURFACES)
+def test_grid_search_vs_brute_force_and_the_cell_search(make):
+    """A big batch (it takes the voxel grid): never farther than a dense brute force, the same
+    distance as the cell search without the grid (to roundoff), on-surface queries on it, and
+    consistent positions and partials through ``closest_point_on_surface``."""
+    cvs, ku, kv, du, dv = make()
+    rng = np.random.default_rng(21)
+    q = _grid_queries(make, rng)
+    assert len(q) >= nc._GRID_QUERIES
+    search, rows_cv, knots, degree = _search_of(make, q)
+    everyone = np.arange(len(q))
+    t, w, pos, f, certified, s_t, s_w = search.global_search(everyone)
+    vox = search.shape.voxels(len(q))
+    where = vox.locate(q)
+    settled = (where >= 0) & ~np.isnan(np.where(where >= 0, vox.lo[where], np.nan))
+    assert settled.any()                                # (the grid decides some of them)
+    assert np.all(where[-300:-200] == -1)               # (most far queries are outside it)
+    cell = search.cell_search_all(everyone)
+    # (either may stop within the on-surface tolerance, or a Taylor step short, of a query on it)
+    assert np.all((np.sqrt(f) <= np.sqrt(cell[3]) + 1e-13) | (f <= search.on_surface2))
+    np.testing.assert_allclose(np.sqrt(f), np.sqrt(cell[3]), atol=2e-10)
+    brute = _curve_brute(rows_cv, knots, degree, q)
+    assert np.all(np.sqrt(f) <= brute + 1e-12)
+    u, v, pos2, dist, p_u, p_v = nb.closest_point_on_surface(cvs, ku, kv, du, dv, q, partials=True)
+    assert np.all(dist <= brute + 1e-12)
+    assert np.all(dist[:400] < 1e-9)                    # (the on-surface third of _queries)
+    _assert_consistent(cvs, ku, kv, du, dv, q, u, v, pos2, dist, p_u, p_v)
+
+
+@pytest.mark.parametrize("make", GRID_SURFACES)
+def test_settled_voxels_hold_the_minimum_on_a_convex_run(make):
+    """For queries drawn in settled voxels (inside, on faces and corners): the dense brute-force
+    minimum over the whole domain lies in the voxel's run [lo, hi] (or ties it), and F sampled
+    densely over the run (exact in t for each v) has no negative second difference."""
+    rng = np.random.default_rng(5)
+    search, rows_cv, knots, degree = _search_of(make, np.zeros((1, 3)))
+    vox = search.shape.voxels(nc._GRID_QUERIES)
+    ok = np.flatnonzero(~np.isnan(vox.lo))
+    assert len(ok) > 0
+    pick = rng.choice(ok, size=min(150, len(ok)), replace=False)
+    corner = rng.integers(0, 2, size=(len(pick), 3)).astype(float)
+    inside = rng.uniform(0, 1, size=(len(pick), 3))
+    frac = np.where(rng.uniform(size=(len(pick), 1)) < 0.3, corner, inside)
+    ijk = np.stack(np.unravel_index(pick, vox.dims), -1)
+    q = vox.origin + (ijk + frac) * vox.size
+    lo_d, hi_d = nb.knot_domain(knots, degree)
+    vs = np.linspace(lo_d, hi_d, 8001)
+    a, b = nb.curve_point(rows_cv[0], knots, degree, vs), nb.curve_point(rows_cv[1], knots, degree, vs)
+    d = b - a
+    dd = np.maximum(np.sum(d * d, -1), 1e-300)
+    w = q[:, None, :] - a[None]
+    t = np.clip(np.sum(w * d, -1) / dd, 0, 1)
+    r = w - t[..., None] * d
+    fv = np.sum(r * r, -1)                                                  # (n, 8001) F(v)
+    lo, hi = vox.lo[pick], vox.hi[pick]
+    in_run = (vs[None] >= lo[:, None]) & (vs[None] <= hi[:, None])
+    best_in = np.where(in_run, fv, np.inf).min(axis=1)
+    assert np.all(best_in <= fv.min(axis=1) + 1e-12)
+    second = fv[:, 2:] - 2 * fv[:, 1:-1] + fv[:, :-2]          # (F exact in t: roundoff only)
+    inner = in_run[:, 2:] & in_run[:, :-2]
+    assert np.all(second[inner] >= -1e-13 * (1.0 + fv[:, 1:-1][inner]))
+
+
+def test_the_grid_and_the_cell_search_give_the_same_points():
+    """On the biped's ribbon (whose minima are unique for these queries) the voxel path and the
+    cell path agree to 1e-9 in (t, v) and 1e-12 in the distance; a small batch (no grid) and a
+    big one give the same results query by query."""
+    rng = np.random.default_rng(9)
+    q = _grid_queries(_ribbon, rng)
+    search, *_ = _search_of(_ribbon, q)
+    everyone = np.arange(len(q))
+    grid = search.global_search(everyone)
+    cell = search.cell_search_all(everyone)
+    np.testing.assert_allclose(grid[3], cell[3], atol=1e-12)
+    np.testing.assert_allclose(grid[1], cell[1], atol=1e-9)
+    np.testing.assert_allclose(grid[0], cell[0], atol=1e-9)
+    small, *_ = _search_of(_ribbon, q[:500])
+    part = small.global_search(np.arange(500))
+    np.testing.assert_allclose(part[3], grid[3][:500], atol=1e-12)
+
+
+def test_the_surface_cache_follows_the_content():
+    """The per-surface share is cached by content: an equal copy reuses it, and changing the
+    CVs in place (the same array object) gives the new surface's answer, not the old one's."""
+    cvs, ku, kv, du, dv = _ribbon()
+    q = np.random.default_rng(4).uniform(-1, 7, size=(nc._GRID_QUERIES, 3))
+    a = nc._ruled_shape(cvs, ku, kv, dv)
+    assert nc._ruled_shape(cvs.copy(), ku.copy(), kv.copy(), dv) is a
+    _, _, _, d0 = nb.closest_point_on_surface(cvs, ku, kv, du, dv, q)
+    cvs += [0.0, 0.0, 3.0]
+    assert nc._ruled_shape(cvs, ku, kv, dv) is not a
+    _, _, _, d1 = nb.closest_point_on_surface(cvs, ku, kv, du, dv, q)
+    assert np.all(d1 <= _brute(_dense_points(cvs, ku, kv, du, dv, 201), q) + 1e-12)
+    assert not np.allclose(d0, d1)
