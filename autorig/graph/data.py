@@ -177,7 +177,7 @@ class NurbsCurveData:
         """
         if self.frames is None:
             return nurbs.arc_length_table(self.cvs, self.knots, self.degree,
-                                          max(8, min(256, 4096 // max(self.spans, 1))), self.weights)
+                                          nurbs.dense_samples_per_span(self.spans), self.weights)
         return nurbs.arc_length_table(self.cvs, self.knots, self.degree, 4, self.weights,
                                       span_planes=self.span_planes)
 

@@ -65,6 +65,7 @@ __all__ = [
     "u_at_fraction",
     "arc_length_at_u",
     "FramedArcLength",
+    "dense_samples_per_span",
     "closest_point_on_curve",
     "closest_point_on_surface",
 ]
@@ -815,7 +816,7 @@ def _speed_at(cvs, knots, degree, u_const, weights, quadrature=None) -> np.ndarr
         planes = _coordinate_planes(cvs)                                     # (d, n, B)
         if planes.shape[-1] >= _POLY_SPEED_MIN_BATCH:
             d_coef = _derivative_planes(planes, kn)
-            moving = _moving_spans(cvs, kn)
+            moving = _moving_spans(cvs, kn, d_coef)
             split = _speed_split(u_const, kn, d_coef, _square_coefficients(d_coef, moving), moving)
             if quadrature is not None and moving is not None:
                 rows, on_moving, still = split
@@ -846,22 +847,23 @@ def _coordinate_planes(cvs: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(np.transpose(cvs.reshape(-1, n, d), (2, 1, 0)))
 
 
-def _moving_spans(cvs: np.ndarray, kn: _Knots) -> np.ndarray | None:
-    """(S,) bool: the spans whose p+1 control points differ between the batch's curves
-    (frames) ``cvs`` (..., n, d); None when all do (nothing to skip). A span that does not
-    move has the same |C'| in every frame, computed once."""
-    flat = cvs.reshape(-1, cvs.shape[-2] * cvs.shape[-1])
-    if len(flat) < 2:
+def _moving_spans(cvs: np.ndarray, kn: _Knots, coef: np.ndarray | None = None) -> np.ndarray | None:
+    """(S,) bool: the spans whose |C'| may differ between the batch's curves (frames) ``cvs``
+    (..., n, d); None when all do (nothing to skip). A span whose C' polynomial is the same
+    in every frame (as when its control points stay put) has the same |C'| in every frame:
+    computed once. Compared through ``coef`` (d, S, m, B): C'\'s span polynomials
+    (:func:`_derivative_planes`) or C\'s coefficients of t¹…t^p (C' up to constant
+    factors), built from ``cvs`` when not given; contiguous along the frames, so the
+    comparisons run down long rows."""
+    if coef is None:
+        coef = _derivative_planes(_coordinate_planes(np.asarray(cvs, dtype=np.float64)), kn)
+    if coef.shape[-1] < 2:
         return None
-    # Coordinates that move mostly do so within the first frames: only the others are
-    # compared over the whole batch.
-    moving = np.any(flat[1:64] != flat[0], axis=0)
-    if not moving.all():
-        rest = np.flatnonzero(~moving)
-        moving[rest] = np.any(flat[64:, rest] != flat[0, rest], axis=0)
-    moving_cv = moving.reshape(cvs.shape[-2:]).any(axis=-1)                                 # (n,)
-    sp = _span_polys(kn)
-    moving = np.array([moving_cv[f:f + kn.degree + 1].any() for f in sp.first])
+    # Coefficients that move mostly do so within the first frames: only the spans that look
+    # still there are compared over the whole batch.
+    moving = np.any(coef[..., 1:64] != coef[..., :1], axis=(0, 2, 3))
+    for s in np.flatnonzero(~moving):                    # over spans, not frames
+        moving[s] = np.any(coef[:, s, :, 64:] != coef[:, s, :, :1])
     return None if moving.all() else moving
 
 
@@ -877,14 +879,25 @@ def _square_coefficients(d_coef: np.ndarray, moving: np.ndarray | None = None) -
         q[~moving], scale[~moving] = _square_coefficients(d_coef[:, ~moving, :, :1])
         return q, scale
     n_span, p = d_coef.shape[1], d_coef.shape[2]
-    q = np.zeros((n_span, 2 * p - 1, d_coef.shape[-1]))
+    q = np.empty((n_span, 2 * p - 1, d_coef.shape[-1]))
+    written = [False] * (2 * p - 1)
+    extra = np.empty((n_span, d_coef.shape[-1]))
     for i in range(p):
         for j in range(i, p):
-            dot = d_coef[0, :, i] * d_coef[0, :, j]
+            # the first product of each power lands in q itself, later ones are added to it
+            dot = extra if written[i + j] else q[:, i + j]
+            np.multiply(d_coef[0, :, i], d_coef[0, :, j], out=dot)
             for c in range(1, d_coef.shape[0]):
                 dot += d_coef[c, :, i] * d_coef[c, :, j]
-            q[:, i + j] += dot if i == j else 2.0 * dot
-    return q, np.abs(q).sum(axis=1)
+            if i != j:
+                dot *= 2.0
+            if written[i + j]:
+                q[:, i + j] += dot
+            written[i + j] = True
+    scale = np.abs(q[:, 0])
+    for m in range(1, q.shape[1]):
+        scale += np.abs(q[:, m])
+    return q, scale
 
 
 def _speed_from_squares(u_const: np.ndarray, kn: _Knots, d_coef: np.ndarray, squares: tuple) -> np.ndarray:
@@ -991,6 +1004,22 @@ def _speed_blocks(b1: np.ndarray, planes: np.ndarray) -> np.ndarray:
     return out
 
 
+def _running_sum(rows, out: np.ndarray) -> np.ndarray:
+    """Cumulative sums of ``rows`` (K, ...) (or K rows that broadcast to ``out``'s) into ``out``
+    (K + 1, ...): ``out[0] = 0``, ``out[i + 1] = out[i] + rows[i]``; returns ``out``. One add
+    per row: numpy's cumsum along a short leading axis is ~15x slower on (K, frames) arrays."""
+    out[0] = 0.0
+    for i, row in enumerate(rows):   # over table pieces or spans, not frames
+        np.add(out[i], row, out=out[i + 1])
+    return out
+
+
+def dense_samples_per_span(n_span: int) -> int:
+    """Table pieces per span of a dense arc-length table (a constant curve's, or the spans of
+    an animated curve that do not move): about 4096 over the curve, 8 to 256 per span."""
+    return max(8, min(256, 4096 // max(int(n_span), 1)))
+
+
 def arc_length_table(cvs, knots, degree: int, samples_per_span: int = 16, weights=None,
                      span_planes=None) -> ArcLengthTable:
     """Cumulative arc length at dense parameter samples.
@@ -1018,8 +1047,8 @@ def arc_length_table(cvs, knots, degree: int, samples_per_span: int = 16, weight
         _check_cv_count(cvs.shape[-2], kn)
         d_coef = (_derivative_planes(_coordinate_planes(cvs), kn) if span_planes is None
                   else _differentiate_planes(span_planes, kn))       # (d, S, p, F)
-        # Spans whose control points do not move get their pieces and slopes once.
-        moving = _moving_spans(cvs, kn)
+        # Spans whose C' does not move get their pieces and slopes once.
+        moving = _moving_spans(cvs, kn, d_coef)
         squares = _square_coefficients(d_coef, moving)
         rows, on_moving, still = _speed_split(nodes, kn, d_coef, squares, moving)
         if rows is None:
@@ -1035,10 +1064,7 @@ def arc_length_table(cvs, knots, degree: int, samples_per_span: int = 16, weight
         knot_speed = _speed_at(cvs, knots, degree, u, weights)
         pieces = _GL_W @ g                                           # (K-1, B): Σ_g w_g·|C'|, ·h
     pieces *= h[:, None]
-    s = np.empty((len(u), pieces.shape[1]))
-    s[0] = 0.0
-    for i in range(len(h)):   # running sum over table pieces (cumsum along axis 0 is slower)
-        np.add(s[i], pieces[i], out=s[i + 1])
+    s = _running_sum(pieces, np.empty((len(u), pieces.shape[1])))
     # (…, K) views of the samples-first (K, B) arrays (no transposed copies): the animated
     # inversion reads them samples-first (one compare per sample along the frames).
     s = s.T.reshape(lead + (len(u),))
@@ -1108,22 +1134,37 @@ def _hermite_guess(s0, s1, v0, v1, h, target, iterations: int = 4):
     [0, 1], a fixed number of steps (from the chord guess the error falls as 1e-2, 1e-4,
     1e-9, 1e-16 on typical pieces: far below the table's own O(h⁴) error after 4).
     Pure arithmetic on (...) arrays."""
+    c1, c2, c3, span = _hermite_coefficients(s0, s1, v0, v1, h)
+    return _hermite_newton(s0 - target, c1, c2, c3, span, iterations)
+
+
+def _hermite_coefficients(s0, s1, v0, v1, h):
+    """``(c1, c2, c3, span)``: H(τ) − s0 = ((c3 τ + c2) τ + c1) τ for the cubic Hermite H of
+    :func:`_hermite_root` (ends s0, s1, slopes h·v0, h·v1), and span = s1 − s0."""
     m0, m1 = h * v0, h * v1
     span = s1 - s0
+    return m0, 3.0 * span - 2.0 * m0 - m1, m0 + m1 - 2.0 * span, span
+
+
+def _hermite_newton(c0, c1, c2, c3, span, iterations: int):
+    """τ in [0, 1] with ((c3 τ + c2) τ + c1) τ + c0 ≈ 0 (``c0`` = s0 − target, the others and
+    ``span`` from :func:`_hermite_coefficients`): ``iterations`` Newton steps from the chord
+    guess −c0/span, each clipped to [0, 1]; 0 on pieces of no length."""
     ok = span > 1e-300
     safe = span if ok.all() else np.where(ok, span, 1.0)
-    tau = np.clip((target - s0) / safe, 0.0, 1.0)
-    c0 = s0 - target
-    c1 = m0
-    c2 = 3.0 * span - 2.0 * m0 - m1
-    c3 = m0 + m1 - 2.0 * span
+    tau = _clip_unit(np.negative(c0 / safe))                       # (target − s0) / span
     c2x2, c3x3 = 2.0 * c2, 3.0 * c3
     for _ in range(iterations):
         value = ((c3 * tau + c2) * tau + c1) * tau + c0
         slope = (c3x3 * tau + c2x2) * tau + c1
         # H' >= 0 on a monotone table; never divide by 0.
-        tau = np.clip(tau - value / np.maximum(slope, 1e-300), 0.0, 1.0)
+        tau = _clip_unit(tau - value / np.maximum(slope, 1e-300))
     return tau if ok.all() else np.where(ok, tau, 0.0)
+
+
+def _clip_unit(x):
+    """``x`` clipped to [0, 1] (two ufuncs: cheaper than np.clip's wrapper on small arrays)."""
+    return np.minimum(np.maximum(x, 0.0), 1.0)
 
 
 def u_at_arc_length(table: ArcLengthTable, s, exact_steps: int = 0) -> np.ndarray:
@@ -1216,23 +1257,26 @@ def _derivative_planes(planes: np.ndarray, kn: _Knots) -> np.ndarray:
     return (mat.reshape(-1, kn.n_cv) @ planes).reshape(planes.shape[0], n_span, p, planes.shape[-1])
 
 
-def _differentiate_planes(span_planes: np.ndarray, kn: _Knots) -> np.ndarray:
-    """C'\'s span polynomials (d, S, p, F) from C\'s (d, S, p+1, F) (:func:`span_coefficient_planes`):
+def _differentiate_planes(span_planes: np.ndarray, kn: _Knots, spans=slice(None)) -> np.ndarray:
+    """C'\'s span polynomials (d, S', p, F) on ``spans`` (an index array or a slice; all S by
+    default) from C\'s (d, S, p+1, F) (:func:`span_coefficient_planes`):
     ``d/du Σ_m c_m t^m = Σ_m (m+1) c_{m+1} t^m / h_s``."""
     sp = _span_polys(kn)
     p = span_planes.shape[2] - 1
-    factor = np.arange(1, p + 1)[None, :, None] * sp.inv_h[:, None, None]        # (S, p, 1)
-    return span_planes[:, :, 1:] * factor
+    factor = np.arange(1, p + 1)[None, :, None] * sp.inv_h[spans, None, None]    # (S', p, 1)
+    if not isinstance(spans, slice) and len(spans) and np.all(np.diff(spans) == 1):
+        spans = slice(spans[0], spans[-1] + 1)      # a run of spans: a view, not a gathered copy
+    return span_planes[:, spans, 1:] * factor
 
 
 def _span_squares(q: np.ndarray, scale: np.ndarray, span: np.ndarray, frame: np.ndarray):
     """The |C'|² polynomials of frames ``frame`` (n,) on their spans ``span`` (n,): coefficients
-    ``[q_m (n,) for m]`` and scale (n,), gathered from ``q`` (S, 2p-1, F), ``scale`` (S, F)
-    (:func:`_square_coefficients`)."""
+    (2p-1, n) (row m: the t^m coefficient) and scale (n,), gathered from ``q`` (S, 2p-1, F),
+    ``scale`` (S, F) (:func:`_square_coefficients`), each with one flat gather."""
     n_q, n_frames = q.shape[1], q.shape[2]
-    base = span * (n_q * n_frames) + frame
-    q_flat = q.reshape(-1)
-    return [q_flat[base + m * n_frames] for m in range(n_q)], scale.reshape(-1)[span * n_frames + frame]
+    row = span * n_frames + frame                                                # (span, frame) in (S, F)
+    base = row + (span * (n_q - 1)) * n_frames                                   # coefficient 0 in q
+    return (q.reshape(-1)[base + (np.arange(n_q) * n_frames)[:, None]], scale.reshape(-1)[row])
 
 
 def _span_speed(squares, planes: np.ndarray, span: np.ndarray, frame: np.ndarray, t: np.ndarray) -> np.ndarray:
@@ -1280,25 +1324,37 @@ def _exact_steps_framed(table: ArcLengthTable, k, u0, u1, u, s0, s, steps: int) 
     span = piece_span[k]                                                         # (F,)
     own = _span_squares(q, scale, span, frame)
     brk, inv_h = sp.breaks[span], sp.inv_h[span]
-    t0 = (u0 - brk) * inv_h                                                      # piece start, local
     for _ in range(steps):
-        t = (u - brk) * inv_h
-        nodes = t0 + (t - t0) * _GL3_X[:, None]                                  # (3, F)
-        sp_nodes = _span_speed(own, planes, span, frame, nodes)
         u_span = _span_of(u, sp.breaks)
-        moved = u_span != span
-        if np.any(moved):   # u at a span break: the next span's polynomial, as curve_derivative reads it
-            sp_u = _span_speed(_span_squares(q, scale, u_span, frame), planes, u_span, frame,
-                               (u - sp.breaks[u_span]) * sp.inv_h[u_span])
-        else:
-            sp_u = _span_speed(own, planes, span, frame, t)
-        s_u = s0 + (_GL3_W @ sp_nodes) * (u - u0)
-        ok = sp_u > 1e-12
-        step = (s_u - s) / (sp_u if ok.all() else np.where(ok, sp_u, 1.0))
-        if not ok.all():
-            step[~ok] = 0.0
-        u = np.clip(u - step, u0, u1)
+        speed = None
+        if np.any(u_span != span):   # u at a span break: |C'(u)| on the next span, as curve_derivative reads it
+            speed = _span_speed(_span_squares(q, scale, u_span, frame), planes, u_span, frame,
+                                (u - sp.breaks[u_span]) * sp.inv_h[u_span])
+        u = _framed_exact_step(own, planes, span, frame, brk, inv_h, u0, u1, s0, s, u, speed)
     return u
+
+
+def _framed_exact_step(own, planes, span, frame, brk, inv_h, u0, u1, s0, s, u, speed=None) -> np.ndarray:
+    """One exact Newton step ``u -= (s(u) - s)/|C'(u)|`` for queries (n,) on frames ``frame``
+    (n,) of an animated polynomial curve, clipped to their table pieces [u0, u1] (n,) on spans
+    ``span`` (n,) (starting at ``brk``, 1/width ``inv_h``): s(u) = s0 + 3-point Gauss–Legendre
+    of |C'| over [u0, u] (exact to degree 5 on part of one piece), |C'| from the spans' gathered
+    |C'|² polynomials ``own`` (:func:`_span_squares`; where they cancel from C'\'s ``planes``,
+    :func:`_span_speed`). |C'(u)| is read on the same span unless ``speed`` (n,) gives it."""
+    t0 = (u0 - brk) * inv_h                                                      # piece start, local
+    t = (u - brk) * inv_h
+    nodes = t0 + (t - t0) * _GL3_X[:, None]                                      # (3, n)
+    if speed is None:
+        at = _span_speed(own, planes, span, frame, np.concatenate([nodes, t[None]]))
+        at, speed = at[:-1], at[-1]
+    else:
+        at = _span_speed(own, planes, span, frame, nodes)
+    s_u = s0 + (_GL3_W @ at) * (u - u0)
+    ok = speed > 1e-12
+    step = (s_u - s) / (speed if ok.all() else np.where(ok, speed, 1.0))
+    if not ok.all():
+        step[~ok] = 0.0
+    return np.clip(u - step, u0, u1)
 
 
 def u_at_fraction(table: ArcLengthTable, fraction, exact_steps: int = 0) -> np.ndarray:
@@ -1325,15 +1381,29 @@ def arc_length_at_u(table: ArcLengthTable, u) -> np.ndarray:
             + (-2 * t3 + 3 * t2) * take(tab_s, 1) + (t3 - t2) * h * take(speed, 1))
 
 
+@dataclass(frozen=True, eq=False)
+class _StillSpans:
+    """The dense arc-length table of the spans of an animated curve that do not move
+    (:func:`_still_spans_table`); read-only arrays."""
+
+    u: np.ndarray         #: (K,) piece ends, the still spans' in order
+    s: np.ndarray         #: (K,) cumulative length over the still spans only
+    width: np.ndarray     #: (K-1,) each piece's width in u
+    cubic: tuple          #: (c1, c2, c3, span) (K-1,) each: the pieces' Hermite cubics (:func:`_hermite_coefficients`)
+    offset: np.ndarray    #: (S,) each span's start in ``s``
+    length: np.ndarray    #: (S,) each span's length (0 on moving spans)
+    first: np.ndarray     #: (B+1,) the piece at or below each of B+1 evenly spaced lengths (a query's bucket)
+    per_length: float     #: buckets per unit length
+
+
 @lru_cache(maxsize=64)
-def _still_spans_table(knot_bytes: bytes, degree: int, moving: bytes, used: bytes, cv_bytes: bytes, cv_shape):
+def _still_spans_table(knot_bytes: bytes, degree: int, moving: bytes, used: bytes, cv_bytes: bytes,
+                       cv_shape) -> _StillSpans:
     """The dense arc-length table of the spans of a curve that do not move (``moving`` (S,)
     bool, as bytes), from their control points (``used`` (n,) bool, the CVs they read; their
-    values ``cv_bytes``, ``cv_shape`` (k, d)) and the Maya-form knots ``knot_bytes``:
-    parameters, cumulative length over those spans only, |C'| (K,) each, each span's offset
-    in it and its length (S,, zero on moving spans), the piece at or below each of 4·K evenly
-    spaced lengths (a query's bucket: a start at most a few pieces short of its own, a search
-    without bisection) and the buckets per unit length. Read-only arrays (cached)."""
+    values ``cv_bytes``, ``cv_shape`` (k, d)) and the Maya-form knots ``knot_bytes``, with
+    4·K buckets of evenly spaced lengths (a query's bucket: a start at most a few pieces short
+    of its own, a search without bisection). Cached: every chunk and evaluation asks again."""
     kn = _prepare_cached(knot_bytes, degree)
     sp = _span_polys(kn)
     still = np.flatnonzero(~np.frombuffer(moving, dtype=bool))
@@ -1341,7 +1411,7 @@ def _still_spans_table(knot_bytes: bytes, degree: int, moving: bytes, used: byte
     cvs[np.frombuffer(used, dtype=bool)] = np.frombuffer(cv_bytes, dtype=np.float64).reshape(cv_shape)
     n_span = len(sp.inv_h)
     h = 1.0 / sp.inv_h[still]
-    per_span = max(8, min(256, 4096 // n_span))
+    per_span = dense_samples_per_span(n_span)
     ends = np.arange(per_span + 1) / per_span
     nodes = ((np.arange(per_span)[:, None] + _GL_X) / per_span).ravel()
     # C' on the still spans as the columns of one span polynomial: (d, p, S_still)
@@ -1357,14 +1427,16 @@ def _still_spans_table(knot_bytes: bytes, degree: int, moving: bytes, used: byte
     u_all = (sp.breaks[still] + h * ends[:, None]).T.ravel()
     s_all = (cum + offset[still]).T.ravel()
     v_all = _speeds_on_span(ends, q[0], scale[0], coef).T.ravel()
+    width = np.diff(u_all)
+    cubic = _hermite_coefficients(s_all[:-1], s_all[1:], v_all[:-1], v_all[1:], width)
     total = float(length.sum())
     n_bucket = 4 * len(s_all)
     first = np.clip(np.searchsorted(s_all, np.linspace(0.0, total, n_bucket + 1), side="right") - 1,
                     0, len(s_all) - 2)
-    out = (u_all, s_all, v_all, offset, length, first)
-    for a in out:
+    for a in (u_all, s_all, width, offset, length, first) + cubic:
         a.setflags(write=False)
-    return out + (n_bucket / total if total > 0.0 else 0.0,)
+    return _StillSpans(u_all, s_all, width, cubic, offset, length, first,
+                       n_bucket / total if total > 0.0 else 0.0)
 
 
 #: Pieces per span of the per-frame tables of moving spans in :class:`FramedArcLength`
@@ -1376,8 +1448,8 @@ class FramedArcLength:
     """Arc length of an animated polynomial curve (cvs (F, n, d)), span by span, for one
     fraction query per frame: what a motionPath in fractionMode asks of its curve.
 
-    - Spans whose control points stay put in every frame (:func:`_moving_spans`) are
-      tabulated once, densely (as a constant curve: up to 256 Gauss–Legendre pieces per
+    - Spans whose C' is the same in every frame (control points that stay put,
+      :func:`_moving_spans`) are tabulated once, densely (as a constant curve: up to 256 Gauss–Legendre pieces per
       span): their lengths are exact to rounding and their inversion table-accurate.
     - Moving spans get a per-frame table of :data:`_FRAMED_PIECES` pieces per span, from
       their per-frame |C'|² polynomials (the animated :func:`arc_length_table`'s
@@ -1401,19 +1473,16 @@ class FramedArcLength:
         n_span, n_frames = len(sp.inv_h), cvs.shape[0]
         if span_planes is None:
             span_planes = span_coefficient_planes(cvs, knots, degree)              # (d, S, p+1, F)
-        moving = _moving_spans(cvs, kn)
+        moving = _moving_spans(cvs, kn, span_planes[:, :, 1:])
         moving = np.ones(n_span, dtype=bool) if moving is None else moving
-        # C' per span (d, ·, p, ·): the moving spans for every frame, the others from the first
-        h = 1.0 / sp.inv_h
+        # C' and |C'|² per frame on the moving spans only (the others are tabulated once)
         mv = np.flatnonzero(moving)
-        self._planes = _differentiate_planes(span_planes, kn)[:, mv]                     # (d, M, p, F)
+        self._planes = _differentiate_planes(span_planes, kn, mv)                       # (d, M, p, F)
         self._squares = _square_coefficients(self._planes)                               # (M, 2p-1, F), (M, F)
         self._sp, self._moving, self._frames = sp, moving, n_frames
         self._slot = np.cumsum(moving) - 1                                               # span → moving index
-        lengths = [None] * n_span
-        self._local_s = self._moving_tables(h[mv])                                       # (M, P+1, F)
-        for j, s_idx in enumerate(mv):
-            lengths[s_idx] = self._local_s[j, -1]
+        self._local_s = self._moving_tables(1.0 / sp.inv_h[mv])                          # (M, P+1, F)
+        lengths = [self._local_s[j, -1] if m else None for j, m in zip(self._slot, moving)]    # (F,) each
         self._still = None
         if not moving.all():
             # the same still spans in every chunk and evaluation: built once for their CVs
@@ -1424,13 +1493,10 @@ class FramedArcLength:
             self._still = _still_spans_table(np.ascontiguousarray(knots, dtype=np.float64).tobytes(), kn.degree,
                                              moving.tobytes(), used.tobytes(), key.tobytes(), key.shape)
             for s_idx in np.flatnonzero(~moving):
-                lengths[s_idx] = self._still[4][s_idx]
-        starts = np.zeros((n_span + 1, n_frames))
-        for s_idx in range(n_span):                      # running sums over spans (not frames)
-            np.add(starts[s_idx], lengths[s_idx], out=starts[s_idx + 1])
-        self._starts = starts
+                lengths[s_idx] = self._still.length[s_idx]
+        self._starts = _running_sum(lengths, np.empty((n_span + 1, n_frames)))         # (S+1, F)
         #: total length per frame (F,)
-        self.length = starts[-1]
+        self.length = self._starts[-1]
 
     def _moving_tables(self, widths):
         """Per-frame cumulative length at the ``_FRAMED_PIECES`` + 1 piece ends of each moving
@@ -1445,9 +1511,7 @@ class FramedArcLength:
             at = _speeds_on_span(nodes, q[j], scale[j], self._planes[:, j])
             piece = _GL_W @ at.reshape(pieces, len(_GL_W), -1)                          # (P, F)
             piece *= widths[j] / pieces
-            local_s[j, 0] = 0.0
-            for i in range(pieces):
-                np.add(local_s[j, i], piece[i], out=local_s[j, i + 1])
+            _running_sum(piece, local_s[j])
         return local_s
 
     def u_at_fraction(self, fraction) -> np.ndarray:
@@ -1461,11 +1525,11 @@ class FramedArcLength:
         on_moving = self._moving[span]
         if on_moving.all():
             return self._on_moving(frame, span, local)
+        if not on_moving.any():
+            return self._on_still(span, local)
         u = np.empty(n_frames)
         still = np.flatnonzero(~on_moving)
         u[still] = self._on_still(span[still], local[still])
-        if not on_moving.any():
-            return u
         mov = np.flatnonzero(on_moving)
         u[mov] = self._on_moving(mov, span[mov], local[mov])
         return u
@@ -1473,34 +1537,34 @@ class FramedArcLength:
     def _on_still(self, span, local):
         """Parameters (n,) at arc length ``local`` (n,) from the start of still span ``span``
         (n,), on the dense table (where the moving spans take no length)."""
-        u_s, s_s, v_s, offset, length, first, per_length = self._still
-        s = offset[span] + np.clip(local, 0.0, length[span])
-        k = first[np.minimum((s * per_length).astype(np.intp), len(first) - 1)]
-        back = (s_s[k] > s) & (k > 0)                    # a bucket rounded up: one piece back
+        st = self._still
+        s = st.offset[span] + np.minimum(np.maximum(local, 0.0), st.length[span])
+        k = st.first[np.minimum((s * st.per_length).astype(np.intp), len(st.first) - 1)]
+        back = (st.s[k] > s) & (k > 0)                   # a bucket rounded up: one piece back
         k -= back
         while True:                                      # up to the piece ending past s
-            more = s_s[k + 1] <= s
-            more &= k < len(s_s) - 2
+            more = st.s[k + 1] <= s
+            more &= k < len(st.s) - 2
             if not more.any():
                 break
             k += more
-        h = u_s[k + 1] - u_s[k]
         # dense pieces: the chord guess is within ~1e-4 of a piece, Newton squares that
-        return u_s[k] + h * _hermite_guess(s_s[k], s_s[k + 1], v_s[k], v_s[k + 1], h, s, iterations=3)
+        tau = _hermite_newton(st.s[k] - s, *(c[k] for c in st.cubic), iterations=3)
+        return st.u[k] + st.width[k] * tau
 
     def _on_moving(self, frame, span, local):
         """Parameters (n,) at arc length ``local`` (n,) from the start of moving span ``span``
         (n,) on frames ``frame`` (n,): the piece on the per-frame table, its cubic Hermite,
-        then one exact Newton step (as :func:`_exact_steps_framed`)."""
+        then one exact Newton step (:func:`_framed_exact_step`)."""
         pieces, n_frames = _FRAMED_PIECES, self._frames
         sp = self._sp
         slot = self._slot[span]
         base = slot * ((pieces + 1) * n_frames) + frame                                 # row 0 of the table
         s_flat = self._local_s.reshape(-1)
         local = np.clip(local, 0.0, s_flat[base + pieces * n_frames])
-        piece = np.zeros(len(frame), dtype=np.intp)
-        for i in range(1, pieces):                       # the piece: ends at or below the query
-            piece += s_flat[base + i * n_frames] <= local
+        # the piece: the interior ends at or below the query, counted
+        inner = s_flat[base + (np.arange(1, pieces) * n_frames)[:, None]]                # (P-1, n)
+        piece = np.count_nonzero(inner <= local, axis=0)
         row = base + piece * n_frames
         s0, s1 = s_flat[row], s_flat[row + n_frames]
         own = _span_squares(*self._squares, slot, frame)
@@ -1510,16 +1574,7 @@ class FramedArcLength:
         width = 1.0 / (pieces * inv_h)
         u0 = brk + t0 / inv_h
         u = u0 + width * _hermite_guess(s0, s1, v0, v1, width, local)
-        # one exact step: u -= (s(u) - s)/|C'(u)|, s(u) by 3-point Gauss–Legendre from the piece start
-        t = (u - brk) * inv_h
-        at = _span_speed(own, self._planes, slot, frame, np.concatenate([t0 + (t - t0) * _GL3_X[:, None], t[None]]))
-        speed = at[-1]
-        s_u = s0 + (_GL3_W @ at[:-1]) * (u - u0)
-        ok = speed > 1e-12
-        step = (s_u - local) / (speed if ok.all() else np.where(ok, speed, 1.0))
-        if not ok.all():
-            step[~ok] = 0.0
-        return np.clip(u - step, u0, u0 + width)
+        return _framed_exact_step(own, self._planes, slot, frame, brk, inv_h, u0, u0 + width, s0, local, u)
 
 
 # --------------------------------------------------------------------------- closest points
@@ -1695,6 +1750,20 @@ def _cell_pieces(degree: int, samples_per_span: int) -> int:
     return 1 if degree == 1 else max(1, int(samples_per_span))
 
 
+def on_surface_tolerance2(cvs) -> float:
+    """Squared distance below which a closest point is its query up to roundoff, for a surface
+    with control points ``cvs`` (..., d) (all frames of an animated one): (1e-11 · max|cv|)².
+
+    A result that near its query (a rider on the surface) is the global minimum as it stands:
+    the closest-point searches take no further step and no bound for it. 1e-11 of the
+    coordinate scale is far above the roundoff of evaluating a point (~1e-16 of it) and far
+    below any distance that matters. Zero for a surface whose CVs are all zero (then only exact
+    hits count; thresholds are compared with <=). max and −min instead of |cv|: no temporary
+    the size of an animated surface's CVs."""
+    cvs = np.asarray(cvs)
+    return (1e-11 * max(float(cvs.max(initial=0.0)), -float(cvs.min(initial=0.0)))) ** 2
+
+
 class _SurfaceQueries:
     """Closest-point search state of one batch of queries against one surface.
 
@@ -1726,9 +1795,9 @@ class _SurfaceQueries:
         self._boxes = None
         self.grid_partials = None       # a constant polynomial surface's sample partials (see grid)
         self._columns = self._poly_columns = None    # gather layouts, made on first use
-        # Squared distance below which a result is the query itself up to roundoff (1e-11 of
-        # the surface's coordinate scale): the global minimum, with no bound to check.
-        self.on_surface2 = (1e-11 * float(np.abs(cv).max(initial=0.0) + 1e-300)) ** 2
+        # Squared distance below which a result is the query itself up to roundoff: the
+        # global minimum, with no bound to check.
+        self.on_surface2 = on_surface_tolerance2(cv)
 
     # ---- evaluation
     def _cell_polynomials(self):
@@ -1959,17 +2028,32 @@ class _SurfaceQueries:
         return (in_u[:, :, None] & in_v[:, None, :]).reshape(len(u), -1)
 
     def could_be_closer(self, idx, u, v, pos, dist, converged=None) -> np.ndarray:
-        """(n, P) bool: patches that may hold a point closer than the result (see
-        :meth:`doubtful_cells`; ``converged`` (n,) marks results Newton converged to)."""
-        return self.doubtful_cells(idx, u, v, pos, dist, converged)[1]
+        """(n, P) bool: patches that may hold a point closer than a result from any start (a
+        guess's; see :meth:`doubtful_cells` with ``own_cells``; ``converged`` (n,) marks
+        results Newton converged to)."""
+        return self.doubtful_cells(idx, u, v, pos, dist, converged, own_cells=True)[1]
+
+    def _creases(self):
+        """(crease_u (cells_u + 1,), crease_v (cells_v + 1,)) bool over the cell boundaries of
+        each direction: where a minimum of f can sit with a non-zero gradient. The domain's ends
+        (an open direction's; a periodic one has none) and the span breaks where the surface is
+        only C0 (knot multiplicity >= degree: every break of a linear direction): its first
+        derivatives jump there, so f can have a kink minimum on the break, and being convex on
+        the cells either side does not make it convex across."""
+        out = []
+        for breaks, kn, periodic in ((self.bu, self.ku, self.periodic_u), (self.bv, self.kv, self.periodic_v)):
+            crease = np.count_nonzero(breaks[:, None] == kn.full[None, :], axis=1) >= kn.degree
+            crease[0] = crease[-1] = not periodic
+            out.append(crease)
+        return out
 
     def _cell_edges(self):
-        """(C,) bools per cell: whether it touches the domain's u-low, u-high, v-low, v-high
-        edge (never for a periodic direction: it has no edge)."""
-        nu, nv = len(self.bu) - 1, len(self.bv) - 1
-        iu, iv = np.divmod(np.arange(nu * nv), nv)
-        open_u, open_v = not self.periodic_u, not self.periodic_v
-        return (iu == 0) & open_u, (iu == nu - 1) & open_u, (iv == 0) & open_v, (iv == nv - 1) & open_v
+        """(C,) bools per cell: whether its u-low, u-high, v-low, v-high side lies on a crease
+        (:meth:`_creases`: a domain edge or a C0 span break)."""
+        nv = len(self.bv) - 1
+        iu, iv = np.divmod(np.arange((len(self.bu) - 1) * nv), nv)
+        crease_u, crease_v = self._creases()
+        return crease_u[iu], crease_u[iu + 1], crease_v[iv], crease_v[iv + 1]
 
     def _pair_nets(self, rows, cells):
         """Bézier nets for (query row, cell) pairs: (nets (m, Q, d), at (P,)) with pair k's
@@ -2121,7 +2205,9 @@ class _SurfaceQueries:
         ou = np.clip(np.searchsorted(self.bu, u[rows], side="right") - 1, 0, nu - 1)
         ov = np.clip(np.searchsorted(self.bv, v[rows], side="right") - 1, 0, nv - 1)
         cu, cv_ = np.divmod(cells, nv)
-        near = (np.abs(cu - ou) <= 1) & (np.abs(cv_ - ov) <= 1)
+        crease_u, crease_v = self._creases()          # (f is convex across no crease)
+        near = ((np.abs(cu - ou) <= 1) & (np.abs(cv_ - ov) <= 1) & ~((cu != ou) & crease_u[np.maximum(cu, ou)])
+                & ~((cv_ != ov) & crease_v[np.maximum(cv_, ov)]))
         out = np.zeros(len(rows), dtype=bool)
         if not np.any(near):
             return out
@@ -2162,7 +2248,7 @@ class _SurfaceQueries:
         lb[rows, cells] = np.sqrt(gap2)
         return lb
 
-    def doubtful_cells(self, idx, u, v, pos, dist, converged=None):
+    def doubtful_cells(self, idx, u, v, pos, dist, converged=None, own_cells=False):
         """Cells that may hold a point closer than ``dist`` (n,) to queries ``idx``, given the
         result (u, v, pos) so far: (lb (n, C) lower bounds, doubt (n, C) bool).
 
@@ -2171,9 +2257,11 @@ class _SurfaceQueries:
         and (polynomial surfaces) the cell must be able to hold a minimum at all
         (:meth:`_no_minimum_in_cell`) and, for a result Newton converged to (``converged``
         (n,) bool), must not lie where f is provably convex around it
-        (:meth:`_convex_around_result`). The result's own cells are in doubt only where f
-        is not provably convex on them (another minimum could hide there) and, on rational or
-        animated surfaces (no minimum tests), not at all."""
+        (:meth:`_convex_around_result`). The result's own cells are in doubt where f is not
+        provably convex on them (another minimum could hide there); on rational surfaces (no
+        minimum tests) never, and on animated ones (per-pair forms) only with ``own_cells``:
+        a guess's result may be any local minimum of its cell, the full search's comes from
+        the nearest sample and restarts in every other doubtful cell."""
         slack = 1e-10 * (1.0 + dist)
         limit = dist - slack
         own = self.own_patches(u, v)
@@ -2183,7 +2271,7 @@ class _SurfaceQueries:
         # The minimum tests use cell forms computed once for a constant polynomial surface;
         # per pair for an animated one they would cost more than the Newton restarts they save.
         minimum_tests = self.w is None and self._boxes[3].ndim == 3
-        if minimum_tests:
+        if minimum_tests or (own_cells and self.w is None):
             # The result's own cells may hide another, closer minimum too, unless f is
             # strictly convex there (then a converged result is the only minimum in them).
             cells, rows = np.nonzero((own & (dist > slack)[:, None]).T)
@@ -2241,6 +2329,10 @@ class _SurfaceQueries:
             at_hi_v = lambda x, at: x >= vhi  # noqa: E731
         else:
             c_ulo, c_uhi, c_vlo, c_vhi = cell
+            # A cell's high sides just inside it: on a span break the surface is evaluated from
+            # the span above, whose derivatives differ from this cell's at a crease.
+            c_uhi = np.where(c_uhi < uhi, np.nextafter(c_uhi, -np.inf), c_uhi)
+            c_vhi = np.where(c_vhi < vhi, np.nextafter(c_vhi, -np.inf), c_vhi)
             wrap_u = wrap_v = False
             clamp_u = lambda x, at: np.clip(x, c_ulo[at], c_uhi[at])  # noqa: E731
             clamp_v = lambda x, at: np.clip(x, c_vlo[at], c_vhi[at])  # noqa: E731
@@ -2269,9 +2361,9 @@ class _SurfaceQueries:
             ua, va = u[active], v[active]
             su, sv = sd[1, 0], sd[0, 1]
             g_u, g_v = dot(su, r), dot(sv, r)
-            suu, svv = dot(su, su), dot(sv, sv)
+            suu, svv, s_uv = dot(su, su), dot(sv, sv), dot(su, sv)
             a = suu + dot(sd[2, 0], r)
-            b = dot(su, sv) + dot(sd[1, 1], r)
+            b = s_uv + dot(sd[1, 1], r)
             c = svv + dot(sd[0, 2], r)
             det = a * c - b * b
             newton = (det > _EPS) & (a > 0)
@@ -2279,6 +2371,17 @@ class _SurfaceQueries:
             scale_u, scale_v = np.maximum(suu, _EPS), np.maximum(svv, _EPS)
             du = np.where(newton, (c * g_u - b * g_v) / dets, g_u / scale_u)
             dv = np.where(newton, (a * g_v - b * g_u) / dets, g_v / scale_v)
+            if not newton.all():
+                # Not positive definite: the Gauss-Newton step (the metric's inverse on the
+                # gradient: a descent step that follows a valley where S_u and S_v are nearly
+                # parallel, which the scaled steepest descent crawls along), that one only where
+                # the metric is singular too (S_u ∥ S_v, or 0 on a pole).
+                metric = suu * svv - s_uv * s_uv
+                gauss = ~newton & (metric > 1e-12 * suu * svv) & (metric > _EPS)
+                if np.any(gauss):
+                    mets = np.where(gauss, metric, 1.0)
+                    du = np.where(gauss, (svv * g_u - s_uv * g_v) / mets, du)
+                    dv = np.where(gauss, (suu * g_v - s_uv * g_u) / mets, dv)
             hold_u = ~wrap_u & ((at_lo_u(ua, active) & (g_u > 0)) | (at_hi_u(ua, active) & (g_u < 0)))
             hold_v = ~wrap_v & ((at_lo_v(va, active) & (g_v > 0)) | (at_hi_v(va, active) & (g_v < 0)))
             curved = newton

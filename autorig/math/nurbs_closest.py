@@ -41,7 +41,8 @@ from math import comb
 import numpy as np
 
 from autorig.math.components import components_dot
-from autorig.math.nurbs import _bezier_rows, _prepare, _sample_params, _span_polys, _SurfaceQueries
+from autorig.math.nurbs import (_bezier_rows, _prepare, _sample_params, _span_polys, _SurfaceQueries,
+                                on_surface_tolerance2)
 
 __all__ = ["ruled_direction", "RuledClosest", "solve_ruled"]
 
@@ -259,7 +260,7 @@ class _RuledShape:
         planes = np.ascontiguousarray(pts.T)                                   # (6, n)
         self.table = (planes @ to_power.reshape(-1, n_cv).T).reshape(6, -1, self.p + 1)
         self.scale = float(np.abs(cv).max(initial=0.0))
-        self.on_surface2 = (1e-11 * (self.scale + 1e-300)) ** 2
+        self.on_surface2 = on_surface_tolerance2(cv)
         # The curves are only C⁰ at a knot of multiplicity >= p (every break of a polyline).
         k = np.asarray(knots, dtype=np.float64)
         inner = self.span_breaks[1:-1]

@@ -564,3 +564,100 @@ def test_power_basis_arc_length_of_cusps_and_a_point():
     assert np.all(np.isfinite(length))
     # √(rounding) at the node, times its weight: ~1e-9 of the length
     np.testing.assert_allclose(length, nurbs.arc_length(data.cvs, data.knots, 2), rtol=1e-7)
+
+
+def test_series_root_start_is_third_order():
+    # the chord start from a joint: δ with |b₁δ + b₂δ² + b₃δ³| = L to third order in L, so its
+    # relative error shrinks ~16× when L halves; roots from numpy's polynomial solver
+    from autorig.graph.nodes.ik_spline import _series_root, _square_coefficients
+
+    rng = np.random.default_rng(11)
+    n = 40
+    b = [None] + [rng.normal(size=(3, n)) for _ in range(3)]
+    E = _square_coefficients(b)
+
+    def exact(L):
+        out = np.empty(n)
+        for f in range(n):
+            coef = [0.0 if e is None else e[f] for e in E]
+            coef[0] -= L * L
+            r = np.roots(coef[::-1])
+            r = r[(np.abs(r.imag) < 1e-9) & (r.real > 0)].real
+            out[f] = r.min()
+        return out
+
+    errors = [np.abs(_series_root(E, L) / exact(L) - 1.0) for L in (0.04, 0.02, 0.01)]
+    assert np.max(errors[0]) < 1e-2
+    for coarse, fine in zip(errors, errors[1:]):          # second order would give 8×
+        assert 14.0 < np.median(coarse / fine) < 18.0
+    # a line: exact
+    line = _square_coefficients([None, b[1], None, None])
+    np.testing.assert_allclose(_series_root(line[:3], 0.7), 0.7 / np.linalg.norm(b[1], axis=0), rtol=1e-15)
+
+
+def _first_crossing_chain(cvs, degree, lengths, samples=6000):
+    """Independent joint points ``(J, 3)`` on one frame's curve: walk a dense sample grid from
+    each joint to the first sample at chord ≥ L, then bisect there, on the NURBS module's own
+    evaluation; past the end the curve goes straight on along its end derivative."""
+    data = NurbsCurveData.uniform(cvs, degree=degree)
+    lo, hi = data.domain
+    end_p, end_d = data.derivatives(np.array(hi), 1)
+
+    def C(u):
+        u = np.asarray(u, dtype=float)
+        return data.point(np.minimum(u, hi)) + np.maximum(u - hi, 0.0)[..., None] * end_d
+
+    reach = float(np.sum(lengths)) / max(np.linalg.norm(end_d), 1e-9) + 1.0
+    grid = np.linspace(lo, hi + reach, samples)
+    u, P = lo, C(lo)
+    out = [P]
+    for L in lengths:
+        g = grid[grid > u]
+        d = np.linalg.norm(C(g) - P, axis=-1)
+        i = int(np.argmax(d >= L))
+        a, b = (u if i == 0 else g[i - 1]), g[i]
+        for _ in range(80):
+            m = 0.5 * (a + b)
+            if np.linalg.norm(C(m) - P) < L:
+                a = m
+            else:
+                b = m
+        u, P = b, C(b)
+        out.append(P)
+    return np.array(out)
+
+
+def _framed_chain(cvs, degree, lengths):
+    """The framed solve's joint points ``(F, J, 3)`` for bone lengths (floats or ``(F,)`` each)."""
+    from autorig.graph.nodes.ik_spline import _chord_chain
+
+    data = NurbsCurveData.uniform(cvs, degree=degree)
+    model = PowerBasisCurve(data.cvs, data.knots, degree)
+    pts = _chord_chain(model, np.full(len(cvs), model.lo), lengths)
+    return np.moveaxis(np.array(pts), -1, 0)                                   # (F, J, 3)
+
+
+@pytest.mark.parametrize("case", ["strongly curved", "shorter than the chain", "stretched", "collapsed span"])
+def test_framed_chain_matches_a_dense_first_crossing_search(case):
+    # the series start + Newton (and the span crossings) against an independent dense walk:
+    # strongly curved curves (bones bending ~60° per bone), a curve shorter than the chain (the
+    # last joints on the straight extension), per-frame stretched lengths, and a span that
+    # collapses to a point (four coincident CVs: zero speed there)
+    rng = np.random.default_rng(len(case))
+    F, n_cv, J = 8, 8, 10
+    length = {"shorter than the chain": 4.0}.get(case, 9.0)
+    base = np.stack([np.linspace(0, length, n_cv), np.zeros(n_cv), np.zeros(n_cv)], -1)
+    cvs = base + rng.normal(size=(F, n_cv, 3)) * (1.6 if case == "strongly curved" else 0.6)
+    cvs[:, 0] = 0.0
+    if case == "collapsed span":
+        cvs[:, 3:7] = cvs[:, 3:4]
+    if case == "stretched":
+        lengths = [rng.uniform(0.5, 1.6, F) for _ in range(J - 1)]
+        per_frame = np.array(lengths).T                                        # (F, J−1)
+    else:
+        lengths = [1.0] * (J - 1)
+        per_frame = np.ones((F, J - 1))
+    P = _framed_chain(cvs, 3, lengths)
+    np.testing.assert_allclose(np.linalg.norm(np.diff(P, axis=1), axis=-1), per_frame, atol=1e-9, rtol=0)
+    for f in range(F):
+        np.testing.assert_allclose(P[f], _first_crossing_chain(cvs[f], 3, per_frame[f]), atol=1e-8)

@@ -869,12 +869,63 @@ def test_framed_arc_length_still_spans_follow_their_control_points():
     other = cvs.copy()
     other[:, 1] += [0.0, 2.0, 0.0]                           # the same spans move; span 0 differs
     f = rng.uniform(0, 1, F)
+    tables = []
     for c in (cvs, other, cvs):
         got = nb.FramedArcLength(c, kn, 3)
+        tables.append(got._still)
         L = np.array([dense_arc_length(c[k], kn, 3, 3.0) for k in range(F)])
         np.testing.assert_allclose(got.length, L, rtol=1e-9)
         s = np.array([dense_arc_length(c[k], kn, 3, got.u_at_fraction(f)[k]) for k in range(F)])
         np.testing.assert_allclose(s / L, f, atol=1e-7)
+    assert tables[2] is tables[0]                            # the same still points: the cached table
+    assert tables[1] is not tables[0]                        # other still points: a table of their own
+    assert tables[1].length[0] != tables[0].length[0]
+
+
+@pytest.mark.parametrize("moving_cvs, moving_spans", [([0, 8], [0, 5]), ([4], [1, 2, 3, 4]),
+                                                      (list(range(9)), list(range(6)))])
+def test_framed_arc_length_moving_spans_anywhere_match_dense_quadrature(moving_cvs, moving_spans):
+    """Moving spans at both ends around still ones (not one run: gathered), a run of moving
+    spans between still ones (a view) and every span moving: the total length and the arc
+    length at the inverted parameter against a dense Gauss–Legendre quadrature of |C'| from
+    the basis, frame by frame."""
+    rng = np.random.default_rng(60 + len(moving_cvs))
+    F, n = 20, 9
+    cvs, kn = _animated_curves(rng, F, n, 3, scale=0.3)
+    still = [i for i in range(n) if i not in moving_cvs]
+    cvs[:, still] = cvs[0, still]
+    f = np.concatenate([[0.0, 1.0, 0.5], rng.uniform(0, 1, F - 3)])
+    framed = nb.FramedArcLength(cvs, kn, 3)
+    assert np.flatnonzero(framed._moving).tolist() == moving_spans
+    L = np.array([dense_arc_length(cvs[k], kn, 3, 6.0) for k in range(F)])
+    np.testing.assert_allclose(framed.length, L, rtol=1e-8)
+    u = framed.u_at_fraction(f)
+    s = np.array([dense_arc_length(cvs[k], kn, 3, u[k]) for k in range(F)])
+    np.testing.assert_allclose(s / L, f, atol=1e-8)
+    np.testing.assert_allclose(u[:2], [0.0, 6.0], atol=1e-12)
+
+
+def test_differentiated_span_planes_of_some_spans_match_finite_differences():
+    """C'\'s span polynomials on a subset of spans (a run, and scattered spans) evaluate to
+    the curve's central finite difference at interior points of those spans."""
+    rng = np.random.default_rng(61)
+    cvs, kn = _animated_curves(rng, 3, 8, 3)
+    planes = nb.span_coefficient_planes(cvs, kn, 3)                     # (3, 5, 4, F)
+    k = nb._prepare(kn, 3)
+    for spans in (np.array([1, 2, 3]), np.array([0, 4]), slice(None)):
+        d = nb._differentiate_planes(planes, k, spans)                  # (3, S', 3, F)
+        chosen = np.arange(5)[spans]
+        assert d.shape == (3, len(chosen), 3, 3)
+        for j, s_idx in enumerate(chosen):
+            t = 0.37
+            u = s_idx + t                                                # uniform knots: span width 1
+            fd = (nb.curve_point(cvs, kn, 3, u + 1e-6) - nb.curve_point(cvs, kn, 3, u - 1e-6)) / 2e-6
+            got = np.einsum("cmf,m->fc", d[:, j], t ** np.arange(3))
+            np.testing.assert_allclose(got, fd, atol=1e-7)
+
+
+def test_dense_samples_per_span_spreads_4096_pieces_within_8_to_256():
+    assert [nb.dense_samples_per_span(n) for n in (0, 1, 4, 16, 17, 100, 1000)] == [256, 256, 256, 256, 240, 40, 8]
 
 
 def test_framed_arc_length_of_a_point_is_finite():

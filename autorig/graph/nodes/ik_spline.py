@@ -17,9 +17,9 @@ The solve:
    straight on. For an animated non-rational curve (the common case) the curve is a
    polynomial on each span, so the squared chord from a joint is a polynomial in the step
    whose coefficients are a few dot products of the span's Taylor coefficients there: each
-   bone is Newton on those ``(F,)`` numbers for all frames at once, from the series root of
-   the first terms; frames whose bone ends past the span go on from the next span's start
-   (or the straight extension, where the squared chord is a quadratic solved in closed
+   bone is Newton on those ``(F,)`` numbers for all frames at once, from the polynomial's
+   series root to third order; frames whose bone ends past the span go on from the next
+   span's start (or the straight extension, where the squared chord is a quadratic solved in closed
    form), and any frame that does not converge or lands before the previous joint gets
    the general solve: the first crossing bracketed by walking a sample grid of the curve,
    then safeguarded Newton (bisection when a step leaves the bracket).
@@ -570,7 +570,7 @@ class _SpanWalk:
         """Span and local parameter of parameters ``u (n,)``."""
         c = self.curve
         s = np.searchsorted(c.breaks, u, side="right") - 1
-        np.clip(s, 0, self.S - 1, out=s)
+        np.minimum(np.maximum(s, 0, out=s), self.S - 1, out=s)
         s[u < c.lo] = -1
         s[u > c.hi] = self.S
         return s, (u - self.base[s + 1]) / self.width[s + 1]
@@ -598,7 +598,7 @@ class _SpanWalk:
             d = c.end_deriv[frames].T * c.h[-1]
             return [np.ascontiguousarray(c.end_point[frames].T), np.ascontiguousarray(d)] + \
                 [np.zeros(d.shape) for _ in c.cplanes[2:]]
-        rows = np.clip(spans, 0, self.S - 1)
+        rows = np.minimum(np.maximum(spans, 0), self.S - 1)     # (np.clip's wrapper costs more than the work)
         rows *= c.frames
         rows += frames
         out = [np.take(pl, rows, axis=1) for pl in c.cplanes]
@@ -658,15 +658,18 @@ def _value_slope(E, x):
         n -= 1
     if n == 0:
         return E[0], np.zeros_like(x)
-    d = E[n]                                        # read only: the first step below makes a new array
     v = E[n] * x                                    # a new array: Horner works in place from here
     if E[n - 1] is not None:
         v += E[n - 1]
-    for m in range(n - 2, -1, -1):
-        if m == n - 2:
-            d = d * x
-        else:
-            d *= x
+    if n == 1:
+        return v, E[1]                              # read only
+    d = E[n] * x                                    # the slope's first two steps: E_n·x + (E_n·x + E_{n−1})
+    d += v
+    v *= x
+    if E[n - 2] is not None:
+        v += E[n - 2]
+    for m in range(n - 3, -1, -1):
+        d *= x
         d += v
         v *= x
         if E[m] is not None:
@@ -679,9 +682,13 @@ def _value(E, x):
     n = len(E) - 1
     while E[n] is None:
         n -= 1
-    v = E[n]
-    for m in range(n - 1, -1, -1):
-        v = v * x if m == n - 1 else np.multiply(v, x, out=v)   # a new array first, then in place
+    if n == 0:
+        return E[0]
+    v = E[n] * x                                    # a new array: Horner works in place from here
+    if E[n - 1] is not None:
+        v += E[n - 1]
+    for m in range(n - 2, -1, -1):
+        v *= x
         if E[m] is not None:
             v += E[m]
     return v
@@ -750,8 +757,8 @@ def _chord_chain(curve: PowerBasisCurve, u0, lengths, tol: float = 1e-9, iterati
     Within a span the curve is a polynomial, so with the span's Taylor coefficients ``a_m``
     at the previous joint the chord is ``|Σ a_m δᵐ|`` exactly and its square a polynomial
     in ``δ`` whose coefficients are a few dot products: Newton then runs on ``(F,)`` numbers
-    (:func:`_newton_chord`), from ``δ₀(1 − β/2 + 5β²/8 − γ/2)``, the series root of the first
-    three terms. A root past the span's end (on the polynomial's continuation) means the
+    (:func:`_newton_chord`), from the series root to third order (:func:`_series_root`).
+    A root past the span's end (on the polynomial's continuation) means the
     joint lies in a later span if the chord at the span's end is still short: those frames
     go on from the next span's start, whose chord ``|C(τ) − P|`` is again a polynomial, the
     continuation's root giving the start (and past the last span, the straight extension).
@@ -788,15 +795,7 @@ def _advance(walk: _SpanWalk, b, L, tol, iterations):
     solve (an index array)."""
     E = _square_coefficients([None] + b[1:])
     tol_f = 1e4 * tol * np.maximum(L, 1.0)
-    # start: δ²(R0 + R1δ + R2δ²) = L² by series, δ = δ₀x, x ≈ 1 − β/2 + 5β²/8 − γ/2
-    inv = 1.0 / E[2]
-    d0 = L * np.sqrt(inv)
-    if len(E) > 3:
-        beta = E[3] * d0 * inv
-        x = 1.0 - 0.5 * beta + 0.625 * beta * beta
-        if len(E) > 4:
-            x -= 0.5 * E[4] * (d0 * d0) * inv
-        d0 *= np.clip(x, 0.5, 1.5)
+    d0 = _series_root(E, L)
     x_end = 1.0 - walk.t                            # to the span's end (none on the straight extension)
     beyond = walk.s == walk.S
     if beyond.any():
@@ -821,6 +820,39 @@ def _advance(walk: _SpanWalk, b, L, tol, iterations):
     return np.concatenate(failed)
 
 
+def _series_root(E, L):
+    """Start ``δ (n,)`` for the chord ``√(Σ E_n δⁿ) = L`` from a joint (``E_0 = E_1 = 0``):
+    with ``δ₀ = L/√E₂`` and ``δ = δ₀x``, ``x√(1 + βx + γx² + εx³ + …) = 1`` for ``β = E₃δ₀/E₂``,
+    ``γ = E₄δ₀²/E₂``, ``ε = E₅δ₀³/E₂``; its series root to third order is
+    ``x ≈ 1 − β(1/2 − β(5/8 − β)) − γ(1/2 − 3β/2) − ε/2`` (clipped to [0.5, 1.5]; the third
+    order terms take the chord's error at the start from ~1e-3 to ~3e-4 of L on a strongly
+    curved chain, so fewer frames need a third Newton step)."""
+    inv = 1.0 / E[2]
+    d0 = L * np.sqrt(inv)
+    if len(E) <= 3:                                 # a line: exact
+        return d0
+    r = d0 * inv
+    beta = E[3] * r
+    y = 0.625 - beta
+    y *= beta
+    np.subtract(0.5, y, out=y)
+    y *= beta
+    if len(E) > 4:
+        g = beta * -1.5
+        g += 0.5
+        g *= E[4] * d0
+        g *= r
+        y += g
+    if len(E) > 5:
+        e = E[5] * (d0 * d0)
+        e *= r
+        e *= 0.5
+        y += e
+    np.subtract(1.0, y, out=y)
+    d0 *= np.minimum(np.maximum(y, 0.5, out=y), 1.5, out=y)
+    return d0
+
+
 def _cross_spans(walk: _SpanWalk, P, idx, L, over, tol, iterations):
     """Frames ``idx (n,)`` whose next joint lies past their span: go on span by span from
     point ``P (3, n)``; ``over (n,)``: how far past the span's end (its ``t`` units) the
@@ -840,12 +872,17 @@ def _cross_spans(walk: _SpanWalk, P, idx, L, over, tol, iterations):
         E = _square_coefficients(w)
         if line.all():
             x, done = _line_root(E, L)
-        else:
-            tol_f = 1e4 * tol * np.maximum(L, 1.0)
-            x, done = _newton_chord(E, L, tol_f, np.clip(over, 0.0, 1.0), iterations, np.where(line, np.inf, 1.0))
-            if line.any():
-                k = np.nonzero(line)[0]
-                x[k], done[k] = _line_root([e[k] for e in E[:3]], L[k] if np.ndim(L) else L)
+        elif not line.any():
+            x, done = _newton_chord(E, L, 1e4 * tol * np.maximum(L, 1.0), np.minimum(np.maximum(over, 0.0), 1.0),
+                                    iterations, np.ones(len(idx)))
+        else:                                       # the line's root on its frames, Newton on the others
+            x, done = np.empty(len(idx)), np.empty(len(idx), dtype=bool)
+            k = np.nonzero(line)[0]
+            x[k], done[k] = _line_root([e[k] for e in E[:3]], L[k] if np.ndim(L) else L)
+            k = np.nonzero(~line)[0]
+            Lk = L[k] if np.ndim(L) else L
+            x[k], done[k] = _newton_chord([e[k] for e in E], Lk, 1e4 * tol * np.maximum(Lk, 1.0),
+                                          np.minimum(np.maximum(over[k], 0.0), 1.0), iterations, np.ones(len(k)))
         past = (x > 1.0) & ~line
         ok = done & ~past & (x >= 0.0)
         if ok.all():
@@ -1317,48 +1354,43 @@ def _spline_reference(chain):
     return cached_for_rest(chain, "spline", _SplineReference)
 
 
-def _unit_bones(pts):
-    """Unit bone directions (components ``(F,)`` each) from joint points ``pts`` (list of
-    ``(3, F)``), or None when some bone has zero length (its direction is the transported one)."""
-    dirs = []
+def _bone_units(pts):
+    """Each bone's unit direction (components ``(F,)``, zero where the bone has zero length)
+    and the mask of those zero-length frames (None where there are none), from joint points
+    ``pts`` (list of ``(3, F)``)."""
+    units = []
     for k in range(len(pts) - 1):
         b = tuple(pts[k + 1][i] - pts[k][i] for i in range(3))
         ln = np.sqrt(b[0] * b[0] + b[1] * b[1] + b[2] * b[2])
-        if not np.all(ln > 1e-12):
-            return None
-        inv = 1.0 / ln
-        dirs.append((b[0] * inv, b[1] * inv, b[2] * inv))
-    return dirs
-
-
-def _transport(ref: "_SplineReference", pts, F: int, last: bool):
-    """Parallel transport down the chain (see :func:`_solve_framed`): each joint's world
-    orientation ``o_k`` (quaternion components ``(F,)``), its unit bone direction ``d_k``, the
-    zero-length bones' masks (None where none) and the bends ``q_k`` (rows ``(4, F)``).
-    ``last``: also the last joint's orientation (else only its bend)."""
-    quats, dirs, zero_bones, bends = [], [], [], []
-    prev = None
-    n_bones = len(pts) - 1
-    for k in range(n_bones):
-        b = tuple(pts[k + 1][i] - pts[k][i] for i in range(3))
-        ln = np.sqrt(b[0] * b[0] + b[1] * b[1] + b[2] * b[2])
-        w = ref.w[k]
         ok = ln > 1e-12
         if np.all(ok):
             inv = 1.0 / ln
-            d = (b[0] * inv, b[1] * inv, b[2] * inv)
-            d_local = d if prev is None else _qrot_inv(prev, d)
-            zero_bones.append(None)
-        else:                                               # a zero bone keeps the transported axis
+            units.append(((b[0] * inv, b[1] * inv, b[2] * inv), None))
+        else:
             inv = np.where(ok, 1.0 / np.where(ok, ln, 1.0), 0.0)
-            d = tuple(b[i] * inv for i in range(3))
-            d_local = d if prev is None else _qrot_inv(prev, d)
-            d_local = tuple(np.where(ok, d_local[i], w[i]) for i in range(3))
+            units.append((tuple(b[i] * inv for i in range(3)), ~ok))
+    return units
+
+
+def _transport(ref: "_SplineReference", units, F: int, last: bool):
+    """Parallel transport down the chain (see :func:`_solve_framed`): each joint's world
+    orientation ``o_k`` (quaternion components ``(F,)``), its unit bone direction ``d_k``, the
+    zero-length bones' masks (None where none) and the bends ``q_k`` (rows ``(4, F)``), from
+    the bones' :func:`_bone_units`. ``last``: also the last joint's orientation (else only its
+    bend)."""
+    quats, dirs, zero_bones, bends = [], [], [], []
+    prev = None
+    n_bones = len(units)
+    for k, (d, zero) in enumerate(units):
+        w = ref.w[k]
+        d_local = d if prev is None else _qrot_inv(prev, d)
+        if zero is not None:                                # a zero bone keeps the transported axis
+            d_local = tuple(np.where(zero, w[i], d_local[i]) for i in range(3))
             pre_d = w if prev is None else _qrot(prev, w)
-            d = tuple(np.where(ok, d[i], pre_d[i]) for i in range(3))
-            zero_bones.append(~ok)
+            d = tuple(np.where(zero, pre_d[i], d[i]) for i in range(3))
         bend = _qbetween(w, d_local)
         dirs.append(d)
+        zero_bones.append(zero)
         bends.append(bend)
         if k == n_bones - 1 and not last:                 # the last orientation has no use
             break
@@ -1382,6 +1414,7 @@ def _solve_framed(chain, inp, model: PowerBasisCurve, lengths, scale, pim):
     # one length per bone: a scalar, or a contiguous (F,) row when stretch animates it
     bones = np.ascontiguousarray(np.moveaxis(lengths, -1, 0))
     pts = _chord_chain(model, u0, list(bones))
+    units = _bone_units(pts)
     # parallel transport (module doc, step 3): o_k = between(pre_d, d_k) ⊗ pre with
     # pre = o_{k−1} ⊗ r_k (r_k = q_ref[k−1]* ⊗ q_ref[k], the rest step) and pre_d the bone's
     # local axis through pre. In joint k−1's frame that is o_k = o_{k−1} ⊗ q_k ⊗ r_k with
@@ -1392,14 +1425,13 @@ def _solve_framed(chain, inp, model: PowerBasisCurve, lengths, scale, pim):
         # advanced twist aims each joint from its bone and up alone: the transported frames
         # are read only where that frame is undefined or for the "closest" up axis, so they
         # are computed on first use (unless a zero-length bone needs them for its direction)
-        dirs = _unit_bones(pts)
-        transport = functools.cache(lambda: _transport(ref, pts, F, True))
-        if dirs is None:
+        transport = functools.cache(lambda: _transport(ref, units, F, True))
+        if any(zero is not None for _, zero in units):
             _, dirs, zero_bones, _ = transport()
         else:
-            zero_bones = [None] * (J - 1)
+            dirs, zero_bones = [d for d, _ in units], [None] * (J - 1)
     else:
-        _, dirs, zero_bones, bends = _transport(ref, pts, F, False)
+        _, dirs, zero_bones, bends = _transport(ref, units, F, False)
     roll = _f(inp["roll"])
     twist = _f(inp["twist"])
     twists = [None] * (J - 1)

@@ -1,0 +1,136 @@
+"""The general closest-point search on a surface (autorig.math.nurbs._SurfaceQueries) where
+surfaces degenerate: rows that meet (a lens corner, |S_u| = 0), creases (C0 span breaks of a
+linear direction) and warm starts on animated surfaces. References are independent: dense
+brute force (``_brute_frame``), closed-form distances to flat pieces, and zero for queries
+made on the surface."""
+
+import numpy as np
+
+from autorig.math import nurbs as nb
+
+from tests.math.test_nurbs_ruled import _collapsed
+from tests.math.test_nurbs_ruled_frames import _animated, _brute_frame, _queries
+
+
+def _search(cv, q, ku, kv, du, dv):
+    return nb._SurfaceQueries(cv, None, q, ku, kv, du, dv, False, False, 4, 20)
+
+
+def _collapsed_frames():
+    """The collapsed strip bent per frame (the lens corners opened slightly), on- near- and
+    off-surface queries on every frame, and a random guess per query."""
+    anim, ku, kv, du, dv = _animated(_collapsed)
+    rng = np.random.default_rng(5)
+    q, frames, on = _queries(anim, ku, kv, du, dv, rng)
+    (ulo, uhi), (vlo, vhi) = nb.knot_domain(ku, du), nb.knot_domain(kv, dv)
+    guess = rng.uniform(ulo, uhi, len(q)), rng.uniform(vlo, vhi, len(q))
+    return anim, (ku, kv, du, dv), q, frames, on, guess
+
+
+def test_warm_search_on_an_animated_surface_is_never_farther_than_the_full_search():
+    """A random guess may converge to another local minimum in the cell of the global one
+    (near the lens corner, where the surface folds tightly); on an animated surface the
+    result's own cell must then be in doubt too, as on a constant one (it was not: 9.6e-4
+    instead of 0 for an on-surface query)."""
+    anim, (ku, kv, du, dv), q, frames, on, guess = _collapsed_frames()
+    cv = anim[frames]
+    full = np.sqrt(_search(cv, q, ku, kv, du, dv).full_search(np.arange(len(q)))[3])
+    u, v, pos, dist2, partials, n_fallback = _search(cv, q, ku, kv, du, dv).warm_search(*guess)
+    dist = np.sqrt(dist2)
+    assert np.all(dist <= full + 1e-9)
+    assert 0 < n_fallback < len(q)
+    # the guess result kept is a surface point on the query's own frame
+    np.testing.assert_allclose(pos, nb.surface_point(cv, ku, kv, du, dv, u, v), atol=1e-12)
+    np.testing.assert_allclose(dist, np.linalg.norm(pos - q, axis=-1), atol=1e-12)
+    sound = full < 1e-9
+    assert sound[on].mean() > 0.95
+    assert np.all(dist[on & sound] < 1e-9)
+
+
+def test_full_search_finds_on_surface_queries_by_a_lens_corner():
+    """Every frame of the bent collapsed strip as a constant surface: each on-surface query is
+    found (distance 0) and no query is farther than brute force. By the corner where the rows
+    nearly meet, S_u and S_v are nearly parallel and a valley runs from a minimum on the edge
+    to the query: the search's Newton must follow it (Gauss-Newton where the Hessian is
+    indefinite; the scaled steepest descent crawled, 0.045 instead of 0)."""
+    anim, (ku, kv, du, dv), q, frames, on, _ = _collapsed_frames()
+    for f in range(len(anim)):
+        at = frames == f
+        dist = np.sqrt(_search(anim[f], q[at], ku, kv, du, dv).full_search(np.arange(at.sum()))[3])
+        assert np.all(dist[on[at]] < 1e-9), f
+        assert np.all(dist <= _brute_frame(anim[f], ku, kv, du, dv, q[at]) + 1e-9), f
+
+
+def _vee():
+    """A flat strip of two linear spans folded into a V (a crease along v = 1): the rows run
+    (y, z) = (−1, 1) → (0, 0) → (1, 1), at x = 0 and x = 1. Degree 1 × 1."""
+    arm = np.array([[-1.0, 1.0], [0.0, 0.0], [1.0, 1.0]])
+    cvs = np.stack([np.concatenate([np.full((3, 1), x), arm], axis=1) for x in (0.0, 1.0)])
+    return cvs, nb.uniform_maya_knots(2, 1), nb.uniform_maya_knots(3, 1), 1, 1
+
+
+def test_a_crease_is_no_ground_for_convexity():
+    """Inside the V, f is convex on each arm but has a minimum on both (distance |y − z|/√2 to
+    the arm z = y, |y + z|/√2 to z = −y). A guess on the far arm converges to its minimum; the
+    near arm's cell touches the result's and f is convex on both cells, yet the near arm holds
+    the closer point: convexity does not carry across a crease, so the cell stays in doubt."""
+    cvs, ku, kv, du, dv = _vee()
+    q = np.array([[0.5, 0.05, 0.8], [0.3, 0.2, 0.7]])
+    expected = np.abs(q[:, 1] - q[:, 2]) / np.sqrt(2.0)                               # the arm z = y
+    assert np.all(expected < np.abs(q[:, 1] + q[:, 2]) / np.sqrt(2.0))
+    u, v, pos, dist2, _, _ = _search(cvs, q, ku, kv, du, dv).warm_search(np.full(2, 0.5), np.full(2, 0.3))
+    np.testing.assert_allclose(np.sqrt(dist2), expected, atol=1e-12)
+    assert np.all(v > 1.0)
+    np.testing.assert_allclose(u, q[:, 0], atol=1e-12)
+
+
+def test_a_cell_minimum_is_judged_by_the_cell_own_derivatives():
+    """Newton kept inside the V's first arm (v in [0, 1]), started on the crease: there the
+    surface is evaluated from the span above, whose derivative points out of the cell; the
+    solve must use the arm's own and reach its minimum at v = 0.625 (the foot of the query on
+    the line z = −y), distance 0.85/√2."""
+    cvs, ku, kv, du, dv = _vee()
+    q = np.array([[0.5, 0.05, 0.8]])
+    search = _search(cvs, q, ku, kv, du, dv)
+    cell = (np.zeros(1), np.ones(1), np.zeros(1), np.ones(1))
+    u, v, pos, dist2, converged, _ = search.newton(np.arange(1), np.full(1, 0.5), np.full(1, 1.0), cell=cell)
+    np.testing.assert_allclose(v, 0.625, atol=1e-9)
+    np.testing.assert_allclose(np.sqrt(dist2), 0.85 / np.sqrt(2.0), atol=1e-12)
+    assert converged.all()
+
+
+def test_a_minimum_on_a_crease_is_not_ruled_out():
+    """A W-folded strip (degree 1 × 1, creases at v = 1, 2, 3); the query lies below the first
+    fold line, the closest points of both arms beside it beyond their ends: the closest point
+    is on the crease v = 1, distance 1.3. A guess on the far side converges to a minimum on
+    the fourth arm; the cells beside the crease have gradients of one sign each (pointing at
+    the crease), which rules a cell out only where its side is no crease."""
+    pts = np.array([[-2.0, 1.0], [-1.0, -0.2], [0.0, 1.0], [1.0, 0.0], [2.0, 1.0]])
+    cvs = np.stack([np.concatenate([np.full((5, 1), x), pts], axis=1) for x in (0.0, 1.0)])
+    ku, kv = nb.uniform_maya_knots(2, 1), nb.uniform_maya_knots(5, 1)
+    q = np.array([[0.5, -1.0, -1.5]])
+    u, v, pos, dist2, _, n_fallback = _search(cvs, q, ku, kv, 1, 1).warm_search(np.full(1, 0.5), np.full(1, 2.8))
+    np.testing.assert_allclose(np.sqrt(dist2), 1.3, atol=1e-9)
+    np.testing.assert_allclose(v, 1.0, atol=1e-9)
+    assert n_fallback == 1
+
+
+def test_on_surface_tolerance_is_the_scaled_roundoff_and_needs_no_guard():
+    """(1e-11 · max|cv|)² from the largest CV coordinate of either sign (all frames), 0 for
+    zero CVs; and the same float for every scale as the earlier forms with a 1e-300 guard inside
+    or outside the product (the guard is below half an ulp wherever the square does not
+    underflow to 0 anyway)."""
+    cvs = np.zeros((3, 2, 4, 3))
+    cvs[1, 0, 2, 1] = -7.5
+    cvs[2, 1, 3, 0] = 2.0
+    assert nb.on_surface_tolerance2(cvs) == (1e-11 * 7.5) ** 2
+    assert nb.on_surface_tolerance2(np.zeros((2, 4, 3))) == 0.0
+    rng = np.random.default_rng(0)
+    scales = np.concatenate([[0.0, 5e-324, 1e-310, 1e-300, 2.2e-151, 2.3e-151, 1.0, 1e160],
+                             10.0 ** rng.uniform(-323, 160, 20000), 10.0 ** rng.uniform(-153, -149, 20000)])
+    for s in scales:
+        cv = np.array([[[s, 0.0, -0.5 * s]]])
+        ours = nb.on_surface_tolerance2(cv)
+        assert ours == (1e-11 * float(np.abs(cv).max(initial=0.0) + 1e-300)) ** 2
+        assert ours == (1e-11 * max(float(cv.max(initial=0.0)), -float(cv.min(initial=0.0))) + 1e-300) ** 2
+        assert ours == nb.on_surface_tolerance2(-cv)
