@@ -192,8 +192,9 @@ def reduce_keys(values: np.ndarray, budget: np.ndarray, *, rotation: bool = Fals
     rotations) → mask ``(N, F)`` bool, such that interpolating the kept keys stays within each
     track's budget at every frame.
 
-    The first and last frames are always kept (chunks of a long clip join there); tracks that
-    are constant over the whole clip are collapsed to one key by :func:`collapse_constant`.
+    The first and last frames are always kept (chunks of a long clip join there); a track whose
+    kept keys over the whole clip stay within :data:`CONSTANT_EPS` of its first (:func:`track_deviations`)
+    is written with one key (``autorig.shadow.bake``).
     """
     comps = np.ascontiguousarray(np.moveaxis(np.asarray(values, dtype=np.float64), -1, 0))
     budget = np.broadcast_to(np.asarray(budget, dtype=np.float64), comps.shape[1:2])
@@ -306,20 +307,11 @@ def _split_points(err: np.ndarray, starts: np.ndarray, ends: np.ndarray, seg_max
 
 # --- playback as glTF does it -----------------------------------------------------------------
 
-def play_keys(comps: np.ndarray, mask: np.ndarray, rotation: bool = False) -> np.ndarray:
-    """Component-major tracks ``(C, N, F)`` as glTF plays the kept keys ``mask (N, F)`` back: LINEAR
-    (lerp) for vectors, spherical-linear on the short arc for unit quaternions; a key plays its own
-    value, so only the frames between keys are computed. Every track's first and last frame must
-    be keys."""
-    c, n, f = comps.shape
-    out = comps.reshape(c, n * f).copy()
-    _play_in_place(out, mask.reshape(-1), rotation)
-    return out.reshape(c, n, f)
-
-
 def _play_in_place(flat: np.ndarray, keyed: np.ndarray, rotation: bool) -> None:
-    """:func:`play_keys` of the tracks laid end to end ``flat (C, N·F)`` with ``keyed (N·F,)`` in place:
-    the frames between keys are overwritten (from the keys, which keep their values)."""
+    """Tracks laid end to end, component-major, ``flat (C, N·F)``, overwritten with what glTF plays
+    back from their kept keys ``keyed (N·F,)``: LINEAR (lerp) for vectors, spherical-linear on the
+    short arc for unit quaternions. A key plays its own value, so only the frames between keys are
+    computed (from the keys, which keep their values). Every track's first and last frame must be keys."""
     between = np.flatnonzero(~keyed)
     if between.size:
         a, b, t = _keyed_pairs(flat, np.flatnonzero(keyed), between)
@@ -330,14 +322,6 @@ def _play_in_place(flat: np.ndarray, keyed: np.ndarray, rotation: bool) -> None:
             b *= t
             b += a
             flat[:, between] = b
-
-
-def collapse_constant(frames: np.ndarray, values: np.ndarray, rotation: bool = False):
-    """A track's kept keys ``frames (K,)``, ``values (K, C)``, or its first key alone when every kept
-    value equals the first within :data:`CONSTANT_EPS` (a constant track is written once)."""
-    if track_deviations(values, np.array([len(values)]), rotation)[0] <= CONSTANT_EPS:
-        return frames[:1], values[:1]
-    return frames, values
 
 
 def track_deviations(values: np.ndarray, counts: np.ndarray, rotation: bool = False) -> np.ndarray:
@@ -602,15 +586,21 @@ class KeptTracks:
     counts: np.ndarray
 
     def split(self) -> list[ReducedTrack]:
-        """One :class:`ReducedTrack` per joint (views of the arrays)."""
+        """One :class:`ReducedTrack` per joint (views of the arrays): the per-joint form of
+        :class:`ReductionResult`'s ``translation``, ``rotation`` and ``scale``."""
         ends = np.cumsum(self.counts).tolist()
         return [ReducedTrack(self.frames[a:b], self.values[a:b]) for a, b in zip([0] + ends[:-1], ends)]
 
 
 @dataclass(frozen=True)
 class ReductionResult:
-    """Kept keys of one chunk, per kind (:class:`KeptTracks`; per joint as ``translation``,
-    ``rotation`` and ``scale``), the largest world error and the key counts."""
+    """Kept keys of one chunk, the largest world error and the key counts.
+
+    Two views of the same keys: ``kept``, one :class:`KeptTracks` per kind (translation, rotation,
+    scale), every joint's keys end to end (what the bake reads, one array per kind); and the
+    public per-joint lists ``translation``, ``rotation`` and ``scale`` (:class:`ReducedTrack` views
+    of those arrays, made on first use), for callers of :func:`reduce_pose_tracks` that read the
+    tracks joint by joint."""
 
     kept: tuple[KeptTracks, KeptTracks, KeptTracks]
     max_world_error: float
@@ -619,14 +609,17 @@ class ReductionResult:
 
     @functools.cached_property
     def translation(self) -> list[ReducedTrack]:
+        """Per joint: the kept translation keys, frames and values ``(K, 3)``."""
         return self.kept[0].split()
 
     @functools.cached_property
     def rotation(self) -> list[ReducedTrack]:
+        """Per joint: the kept rotation keys, frames and unit quaternions ``(K, 4)`` xyzw."""
         return self.kept[1].split()
 
     @functools.cached_property
     def scale(self) -> list[ReducedTrack]:
+        """Per joint: the kept scale keys, frames and values ``(K, 3)``."""
         return self.kept[2].split()
 
 
@@ -660,14 +653,14 @@ class _Chunk:
         joints = self.hierarchy.moving
         tracks = []
         for values, moves, mask, rot in zip(self.tracks, self.moves, masks, (False, True, False)):
-            if moves.size == joints.size:  # every moving joint moves in this kind: play all in place
+            if moves.size:
                 values = values.copy()
-                _play_in_place(values.reshape(values.shape[0], -1), mask[joints].reshape(-1), rot)
-            elif moves.size:
-                part = np.take(values, moves, axis=1)
+                # the tracks that move, end to end: the copy itself when every moving joint moves in
+                # this kind, else gathered from it and written back
+                part = values if moves.size == joints.size else np.take(values, moves, axis=1)
                 _play_in_place(part.reshape(part.shape[0], -1), mask[joints[moves]].reshape(-1), rot)
-                values = values.copy()
-                values[:, moves] = part
+                if part is not values:
+                    values[:, moves] = part
             tracks.append(values)
         return local_columns(*tracks)
 

@@ -61,12 +61,57 @@ UNIT_TOLERANCE = 2.5e-7
 
 def unit_rows(problems: ProblemList, where: str, v: np.ndarray, what: str = "quaternions") -> np.ndarray | None:
     """Rows of ``v (N, C)`` normalised to unit length (already-unit rows untouched); zero rows are a problem."""
-    n = np.linalg.norm(v, axis=-1, keepdims=True)
+    n = _row_lengths(v)
     bad = n[..., 0] < MIN_LENGTH
     if np.any(bad):
         problems.add(f"has zero-length {what} at rows {_count_bad(bad)}", _where(where))
         return None
-    return np.where(np.abs(n - 1.0) <= UNIT_TOLERANCE, v, v / n)
+    return _normalised(v, n)
+
+
+def _row_lengths(v: np.ndarray) -> np.ndarray:
+    """Lengths ``(N, 1)`` of the rows of ``v (N, C)``: the squares added in column order, which gives
+    ``np.linalg.norm(v, axis=-1, keepdims=True)`` bit for bit (its sum over a short axis runs in
+    that order), without a reduction over a short axis (several times slower on long tracks)."""
+    n = v[:, 0] * v[:, 0]
+    for c in range(1, v.shape[1]):
+        n += v[:, c] * v[:, c]
+    return np.sqrt(n, out=n)[:, None]
+
+
+def _normalised(v: np.ndarray, n: np.ndarray) -> np.ndarray:
+    """``v (N, C)`` divided by its row lengths ``n (N, 1)``, except rows within :data:`UNIT_TOLERANCE`
+    of unit length, kept as given (``v`` itself when all are, as baked rotations are)."""
+    unit = np.abs(n - 1.0) <= UNIT_TOLERANCE
+    return v if unit.all() else np.where(unit, v, v / n)
+
+
+def _track_signs(q: np.ndarray, starts: np.ndarray) -> np.ndarray | None:
+    """Signs ``(N,)`` that make every track of quaternion keys ``q (N, 4)``, laid end to end, sign-
+    continuous (:func:`autorig.math.quat_continuity_signs` of each: a track's first key keeps its
+    sign, a key flips after an odd number of negative dots within its track); tracks 1, 2, … start
+    at rows ``starts``. None when no key flips (a sign-continuous track, as a baked one is)."""
+    negative = quat_dot(q[1:], q[:-1]) < 0.0
+    negative[starts - 1] = False  # from one track's last key to the next track's first
+    if not negative.any():
+        return None
+    flips = np.concatenate([[0], np.cumsum(negative)])
+    firsts = np.concatenate([[0], starts])
+    flips -= np.repeat(flips[firsts], np.diff(np.append(firsts, q.shape[0])))
+    return 1.0 - 2.0 * (flips % 2)
+
+
+def _keys_out_of_order(t32: np.ndarray, starts: np.ndarray) -> np.ndarray:
+    """``(N,)`` bool: the keys of tracks laid end to end (tracks 1, 2, … from rows ``starts``) whose
+    float32 time ``t32 (N,)`` is not after the previous key's in their track (never a first key)."""
+    bad = np.zeros(t32.shape, dtype=bool)
+    np.less_equal(np.diff(t32), 0, out=bad[1:])
+    bad[starts] = False
+    return bad
+
+
+#: No track starts after the first: the ``starts`` of one track alone.
+_ONE_TRACK = np.zeros(0, dtype=np.intp)
 
 
 def unit_quaternions(problems: ProblemList, where: str, q: np.ndarray) -> np.ndarray | None:
@@ -304,8 +349,8 @@ def prepare_track(problems: ProblemList, where: str, track: Track, width: int, i
         problems.add(f"times must be >= 0 seconds; first is {times.min()}", _where(f"{where}.times"))
         return None
     t32 = times.astype(np.float32)
-    if np.any(np.diff(t32) <= 0):
-        bad = np.concatenate([[False], np.diff(t32) <= 0])
+    bad = _keys_out_of_order(t32, _ONE_TRACK)
+    if bad.any():
         problems.add(f"times must strictly increase (as float32); they do not at keys {_count_bad(bad)}",
                      _where(f"{where}.times"))
         return None
@@ -324,10 +369,11 @@ def prepare_track(problems: ProblemList, where: str, track: Track, width: int, i
         values = unit_quaternions(problems, f"{where}.values", values)
         if values is None:
             return None
-        sign = quat_continuity_signs(values)[:, None]
-        values = values * sign
-        if a is not None:
-            a, b = a * sign, b * sign  # a tangent belongs to its key's hemisphere
+        sign = _track_signs(values, _ONE_TRACK)
+        if sign is not None:
+            values = values * sign[:, None]
+            if a is not None:
+                a, b = a * sign[:, None], b * sign[:, None]  # a tangent belongs to its key's hemisphere
     f32 = lambda x: None if x is None else np.ascontiguousarray(x, dtype=np.float32)  # noqa: E731
     return PreparedTrack(t32, f32(values), interp, f32(a), f32(b))
 
@@ -367,26 +413,17 @@ def prepare_tracks(tracks: list[tuple[Track, int, bool]]) -> list[PreparedTrack 
         if not (np.isfinite(times).all() and times.min() >= 0):
             continue
         t32 = times.astype(np.float32)
-        rising = np.diff(t32) > 0
-        rising[starts - 1] = True  # from one track's last key to the next track's first
-        if not rising.all():
+        if _keys_out_of_order(t32, starts).any():
             continue
-        if is_rotation:
-            # np.linalg.norm's sum of squares in its order (x² + y² + z² + w², so the same bits), faster
+        if is_rotation:  # as prepare_track: unit_rows, then _track_signs
             with np.errstate(over="ignore"):  # an overflowing length: left to prepare_track
-                n = np.sqrt(quat_dot(values, values))[:, None]
+                n = _row_lengths(values)
             if not np.isfinite(n).all() or np.any(n[..., 0] < MIN_LENGTH):  # finite lengths: finite values
                 continue
-            unit = np.abs(n - 1.0) <= UNIT_TOLERANCE
-            if not unit.all():  # (as unit_rows; all-unit rows, as baked ones are, are kept without a pass)
-                values = np.where(unit, values, values / n)
-            # quat_continuity_signs per track: flips counted from each track's first key
-            negative = quat_dot(values[1:], values[:-1]) < 0.0
-            negative[starts - 1] = False
-            if negative.any():  # (a sign-continuous track, as a baked one is, needs no flips: x * 1.0 == x)
-                flips = np.concatenate([[0], np.cumsum(negative)])
-                flips -= np.repeat(flips[np.concatenate([[0], starts])], sizes)
-                values = values * (1.0 - 2.0 * (flips % 2))[:, None]
+            values = _normalised(values, n)
+            sign = _track_signs(values, starts)
+            if sign is not None:
+                values = values * sign[:, None]
         elif not np.isfinite(values).all():
             continue
         v32 = values.astype(np.float32)

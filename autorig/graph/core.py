@@ -175,6 +175,20 @@ def _to_user(ref: PlugRef, value: Any) -> Any:
     return value
 
 
+def _own_copy(a: np.ndarray) -> np.ndarray:
+    """A copy of ``a`` in memory of its own, laid out with ``a``'s strides: evaluation then computes on
+    it exactly what it computed on ``a`` (numpy's einsum, in ``autorig.math.transform_points`` for
+    one, rounds a strided operand such as a matrix column ``m[:3, 3]`` differently from a contiguous one)."""
+    if a.size == 0:
+        return a.copy()
+    reach = [(n - 1) * step for n, step in zip(a.shape, a.strides)]  # bytes from the first element, per axis
+    low = sum(r for r in reach if r < 0)
+    span = sum(r for r in reach if r > 0) - low + a.itemsize
+    out = np.ndarray(a.shape, a.dtype, buffer=np.empty(span, dtype=np.uint8), offset=-low, strides=a.strides)
+    out[...] = a
+    return out
+
+
 class Graph:
     """A rig's evaluation graph. See the module docstring and ``autorig.graph``."""
 
@@ -310,6 +324,10 @@ class Graph:
             stored = new
         else:
             stored = leaf.coerce(value, plug=str(ref), degrees=True)
+            if isinstance(stored, np.ndarray) and (stored is value or stored.base is not None):
+                # the caller's memory (its array, or a view of it): copied once, so that changing it
+                # afterwards cannot change the graph
+                stored = _own_copy(stored)
         node.values[ref.key] = stored
         was_animated = ref.key in node.animated
         if _is_framed(stored, _base_ndim(leaf)) or getattr(stored, "frames", None) is not None:

@@ -335,12 +335,18 @@ class NurbsSurfaceData:
         cheaper. Without a frame axis of at least ``2·stride`` frames, or when the solved frames'
         parameters jump about (median step over 5% of the domain: not a smooth motion), the
         global search for every frame (the solved ones keep theirs). ``partials`` as for
-        :meth:`closest_point`.
+        :meth:`closest_point`. A constant polynomial open surface of degree >= 2 both ways takes
+        the global search for every frame at once: its certificate works per box of query
+        space (:mod:`autorig.math.nurbs_closest_patch`), which a coherent motion keeps few, and
+        a warm start would save only its cheap start.
         """
+        from autorig.math import nurbs_closest_patch
+
         q = np.asarray(points, dtype=np.float64)
         surface_frames = self.frames
         lead = np.broadcast_shapes(q.shape[:-1], () if surface_frames is None else (surface_frames,))
-        if len(lead) != 1 or lead[0] < 2 * stride:
+        if len(lead) != 1 or lead[0] < 2 * stride or nurbs_closest_patch.patch_solvable(
+                self.cvs.shape, self.degree_u, self.degree_v, self.weights, self.form_u == 2, self.form_v == 2):
             return self.closest_point(q, partials=partials)
 
         def global_search(frames):      # the global search over some frames only

@@ -463,19 +463,20 @@ def cquat_slerp(a, b, t, path: str = "shortest", unit: bool = False):
     return tuple(x * r for x in out)
 
 
-def contiguous_components(m):
-    """Components of the upper 3×3 of animated ``m (..., ≥3, ≥3)`` as contiguous copies (one pass;
-    worth it when each entry is read several times, as in a product)."""
-    t = np.moveaxis(_f(m)[..., :3, :3], (-2, -1), (0, 1)).copy()
-    return tuple(tuple(t[i, j] for j in range(3)) for i in range(3))
+def contiguous_components(m, columns: int = 3):
+    """Components ``c[i][j]`` (j < ``columns``) of the top three rows of animated ``m (..., ≥3, ≥columns)``
+    as contiguous copies made in one pass (worth it when each entry is read several times, as in a
+    product; the strided array is read once). With the default 3 columns, a component matrix."""
+    t = np.moveaxis(_f(m)[..., :3, :columns], (-2, -1), (0, 1)).copy()  # (3, columns, ...)
+    return tuple(tuple(t[i, j] for j in range(columns)) for i in range(3))
 
 
 def affine_components(m):
     """``(linear, translation)`` of animated affine ``m (..., 4, 4)``: the component matrix of its upper
-    3×3 and the components of its translation column, as contiguous copies made in one pass over
-    the top three rows (a product reads each entry several times; the strided array is read once)."""
-    t = np.moveaxis(_f(m)[..., :3, :], (-2, -1), (0, 1)).copy()          # (3, 4, ...)
-    return tuple(tuple(t[i, j] for j in range(3)) for i in range(3)), (t[0, 3], t[1, 3], t[2, 3])
+    3×3 and the components of its translation column, from one :func:`contiguous_components` copy
+    of its top three rows."""
+    rows = contiguous_components(m, columns=4)
+    return tuple(row[:3] for row in rows), tuple(row[3] for row in rows)
 
 
 def euler_from_entries(entry, rotate_order, lead: tuple, out=None) -> np.ndarray:

@@ -2660,6 +2660,10 @@ def closest_point_on_surface(cvs, knots_u, knots_v, degree_u: int, degree_v: int
     frame) takes the same 1-D Newton on each query's own frame
     (:func:`autorig.math.nurbs_closest_frames.solve_ruled_frames`): the queries it brings onto the
     surface are settled (the on-surface shortcut below), the others get the search above.
+    A constant polynomial open surface of degree >= 2 both ways (a bicubic patch) takes
+    :func:`autorig.math.nurbs_closest_patch.solve_patch`: Newton from a sample grid, certified
+    global per box of query space (the gradient and Hessian of the distance are affine in the
+    query, so a bound at a box's corners holds inside it); its open queries get the search above.
     """
     cvs = np.asarray(cvs, dtype=np.float64)
     q0 = np.asarray(points, dtype=np.float64)
@@ -2670,7 +2674,7 @@ def closest_point_on_surface(cvs, knots_u, knots_v, degree_u: int, degree_v: int
         w = w0 if cv.ndim == 3 else np.broadcast_to(w0, lead + w0.shape[-2:]).reshape(cv.shape[:-1])
     if guess is not None:
         guess = tuple(np.broadcast_to(np.asarray(g, dtype=np.float64), lead).reshape(-1) for g in guess)
-    from autorig.math import nurbs_closest, nurbs_closest_frames      # (they import this module)
+    from autorig.math import nurbs_closest, nurbs_closest_frames, nurbs_closest_patch  # (they import this module)
     ruled = nurbs_closest.ruled_direction(cv.shape[-3:], int(degree_u), int(degree_v), w, periodic_u, periodic_v)
     if ruled is not None and cv.ndim == 3:      # degree 1 with 2 CVs in one direction: a 1-D problem
         u, v, pos, dist2, part = nurbs_closest.solve_ruled(cv, q, knots_u, knots_v, int(degree_u), int(degree_v),
@@ -2679,6 +2683,10 @@ def closest_point_on_surface(cvs, knots_u, knots_v, degree_u: int, degree_v: int
         u, v, pos, dist2, part = nurbs_closest_frames.solve_ruled_frames(cv, q, knots_u, knots_v, int(degree_u),
                                                                          int(degree_v), ruled, samples_per_span,
                                                                          iterations, guess)
+    elif nurbs_closest_patch.patch_solvable(cv.shape, int(degree_u), int(degree_v), w, periodic_u, periodic_v):
+        # constant, polynomial, open, degree >= 2 both ways: certified per box of queries
+        u, v, pos, dist2, part = nurbs_closest_patch.solve_patch(cv, q, knots_u, knots_v, int(degree_u),
+                                                                 int(degree_v), samples_per_span, iterations, guess)
     else:
         search = _SurfaceQueries(cv, w, q, knots_u, knots_v, int(degree_u), int(degree_v), periodic_u, periodic_v,
                                  samples_per_span, iterations)

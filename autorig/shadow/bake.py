@@ -348,10 +348,10 @@ def _block_locals(w: np.ndarray, parents: np.ndarray, t: np.ndarray, q: np.ndarr
     if fast is not None:
         up = parents[fast]
         parent = rotation[:, :, up]
-        # written straight into the outputs where the joints are one run (a view), else scattered
-        _scatter(q, fast, _quat_from_components(_transpose_times(parent, rotation[:, :, fast]), out=_into(q, fast)))
+        _write_joints(q, fast, lambda out: _quat_from_components(_transpose_times(parent, rotation[:, :, fast]),
+                                                                 out=out))
         offset = np.subtract(w[:, 3, fast], w[:, 3, up])[:, None]
-        _scatter(t, fast, _transpose_times(parent, offset, out=_into(t, fast, None))[:, 0])
+        _write_joints(t, fast, lambda out: _transpose_times(parent, offset, out=out)[:, 0], None)
     slow = np.flatnonzero(~plain)  # roots (their local is their world) and joints below other parents
     if len(slow):
         loc = _times(_parent_inverse(w, parents[slow]), w[:, :, slow])
@@ -370,18 +370,14 @@ def _selection(mask: np.ndarray):
     return at
 
 
-def _into(x: np.ndarray, joints, *extra):
-    """Where to compute the joints' part of ``x (C, S, B)`` in place: the view ``x[:, joints]`` for a
-    slice (``extra`` axes inserted after the first, as ``None``), else None (a new array)."""
+def _write_joints(x: np.ndarray, joints, solve: Callable, *extra) -> None:
+    """``x[:, joints] = solve(out)`` for ``x (C, S, B)`` and a :func:`_selection`: straight into the
+    view ``out = x[:, joints]`` (``extra`` axes inserted after the first, as ``None``) when the
+    joints are one run (a slice), else ``solve(None)`` (a new array) scattered."""
     if isinstance(joints, slice):
-        return x[(slice(None),) + extra + (joints,)]
-    return None
-
-
-def _scatter(x: np.ndarray, joints, part: np.ndarray) -> None:
-    """``x[:, joints] = part`` unless ``part`` is already that view (computed in place)."""
-    if not isinstance(joints, slice):
-        x[:, joints] = part
+        solve(x[(slice(None),) + extra + (joints,)])
+    else:
+        x[:, joints] = solve(None)
 
 
 def _transpose_times(r: np.ndarray, m: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
@@ -779,11 +775,11 @@ class _KeptKeys:
         frames, values = np.empty(int(per_joint.sum())), np.empty((int(per_joint.sum()), store[0].values.shape[1]))
         for b in range(len(store)):
             kept, store[b] = store[b], None
-            read = 0
-            for n, at in zip(kept.counts.tolist(), start[b].tolist()):  # one run per joint
-                frames[at:at + n] = kept.frames[read:read + n]
-                values[at:at + n] = kept.values[read:read + n]
-                read += n
+            n = kept.counts
+            # the block's keys (joint after joint): each joint's run moves to its place, in one scatter
+            at = np.repeat(start[b] - (np.cumsum(n) - n), n) + np.arange(kept.frames.size)
+            frames[at] = kept.frames
+            values[at] = kept.values
         store.clear()
         constant = track_deviations(values, per_joint, rotation) <= CONSTANT_EPS
         ends = np.cumsum(per_joint).tolist()

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import autorig.anim.reduce as reduce
-from autorig.anim.reduce import (CONSTANT_EPS, Hierarchy, collapse_constant, compose_world, deviation_from_first,
+from autorig.anim.reduce import (CONSTANT_EPS, Hierarchy, KeptTracks, compose_world, deviation_from_first,
                                  first_keys, local_columns, reduce_keys, reduce_pose_tracks, spread,
                                  still_locals)
 from autorig.math import compose_trs, quat_from_axis_angle, quat_make_continuous, quat_multiply, quat_slerp
@@ -164,14 +164,22 @@ def test_deviation_is_exact_for_tiny_rotations_and_spread_bounds_it():
         np.testing.assert_allclose(exact, brute, rtol=1e-6, atol=1e-12)
 
 
-def test_collapse_constant_keeps_one_key_only_for_constant_tracks():
+def test_the_bake_keeps_one_key_only_for_constant_tracks():
+    """The bake's merge of the blocks' keys (autorig.shadow.bake._KeptKeys.merge) writes a track with
+    one key when all its kept values are within CONSTANT_EPS of the first."""
+    from autorig.shadow.bake import _KeptKeys
+
     frames = np.array([0, 5, 9])
+
+    def written(values, rotation=False):
+        return len(_KeptKeys.merge([KeptTracks(frames, values, np.array([3]))], rotation)[0].frames)
+
     still = np.array([[0.1, 0.2, 0.3]] * 3) + np.array([[0.0], [CONSTANT_EPS / 4], [0.0]])
-    assert len(collapse_constant(frames, still)[0]) == 1
+    assert written(still) == 1
     moved = still + np.array([[0.0], [0.0], [10 * CONSTANT_EPS]])
-    assert len(collapse_constant(frames, moved)[0]) == 3
+    assert written(moved) == 3
     q = quat_from_axis_angle([1.0, 0.0, 0.0], np.array([0.0, 0.0, 1e-7]))
-    assert len(collapse_constant(frames, q, rotation=True)[0]) == 3   # 1e-7 rad is not constant
+    assert written(q, rotation=True) == 3   # 1e-7 rad is not constant
 
 
 # --- world poses -------------------------------------------------------------------------------
@@ -281,14 +289,15 @@ def test_the_world_check_tightens_budgets_where_chain_errors_add_up(monkeypatch)
     assert unchecked.keys_after < result.keys_after
 
 
-def test_play_keys_computes_between_keys_as_full_playback():
+def test_playback_in_place_computes_between_keys_as_full_playback():
     """Playing back only the frames between keys gives what interpolating every frame gives."""
     rng = np.random.default_rng(9)
     vec, rot = adversarial_vectors(rng), adversarial_rotations(rng)
     mask = rng.uniform(size=vec.shape[:2]) < 0.3
     mask[:, 0] = mask[:, -1] = True
-    ours_v = reduce.play_keys(np.moveaxis(vec, -1, 0).copy(), mask)
-    ours_r = reduce.play_keys(np.moveaxis(rot, -1, 0).copy(), mask, rotation=True)
+    ours_v, ours_r = np.moveaxis(vec, -1, 0).copy(), np.moveaxis(rot, -1, 0).copy()   # (C, N, F), played in place
+    reduce._play_in_place(ours_v.reshape(3, -1), mask.reshape(-1), False)
+    reduce._play_in_place(ours_r.reshape(4, -1), mask.reshape(-1), True)
     for n in range(len(vec)):
         keys = np.flatnonzero(mask[n])
         np.testing.assert_allclose(ours_v[:, n].T, play_vector(keys, vec[n, keys], F), atol=1e-12)

@@ -2,7 +2,7 @@
 whose parents are a view, the key search gathering only the tracks it searches, and playback in place.
 
 Each is checked against an independent computation (4×4 products frame by frame, the search on
-tracks gathered beforehand, a playback of copies)."""
+tracks gathered beforehand, the slerp of each frame's keys)."""
 
 import numpy as np
 
@@ -64,19 +64,16 @@ def test_the_search_on_chosen_rows_equals_the_search_on_them_gathered():
     assert gathered[[0, 1, 3]].sum(axis=1).min() > 2 and gathered[2].sum() == 2
 
 
-def test_play_keys_leaves_its_input_and_plays_in_place_alike():
+def test_playback_in_place_keeps_the_keys_and_slerps_between_them():
     rng = np.random.default_rng(5)
     angles = np.cumsum(rng.normal(0, 0.1, (50, 4)), axis=0)                # (F, N)
     rot = quat_make_continuous(quat_from_axis_angle(rng.normal(size=(1, 4, 3)), angles), axis=0)
     comps = np.ascontiguousarray(rot.transpose(2, 1, 0))                   # (4, N, F)
     mask = rng.uniform(size=comps.shape[1:]) < 0.2
     mask[:, 0] = mask[:, -1] = True
-    before = comps.copy()
-    played = reduce.play_keys(comps, mask, rotation=True)
-    np.testing.assert_array_equal(comps, before)
-    in_place = comps.reshape(4, -1).copy()
-    reduce._play_in_place(in_place, mask.reshape(-1), True)
-    np.testing.assert_array_equal(in_place.reshape(comps.shape), played)
+    played = comps.copy()
+    reduce._play_in_place(played.reshape(4, -1), mask.reshape(-1), True)   # a view: in place
+    assert not np.array_equal(played, comps)
     np.testing.assert_array_equal(played[:, mask], comps[:, mask])          # keys keep their values
     # independently: every frame between keys is the short-arc slerp of the keys around it
     for n in range(comps.shape[1]):

@@ -1,0 +1,639 @@
+"""Closest point on a constant polynomial NURBS surface of degree >= 2 both ways (pure numpy).
+
+The bicubic patch case of :func:`autorig.math.nurbs.closest_point_on_surface`: certified
+global minima of ``f(u, v) = |S(u, v) − q|²`` for all queries at once, without the general
+search's sampling and restarts.
+
+Evaluation: S is one polynomial per patch (pair of spans); its power coefficients in the
+patch's local parameters come once from the span polynomials (:func:`nurbs._span_polys`).
+The queries are kept grouped by patch, so each patch's queries are one contiguous slice: the
+v-pass is three small matrix products against the powers of t_v, the u-pass a few
+elementwise products (S and its partials up to order 2).
+
+Start (no evaluation): the nearest of a coarse grid of samples (the centres of each span cut
+in 2 both ways) and one projected Newton step on its known partials; then the fine sample
+(each span cut in 16) nearest the point that predicts, and Newton steps on that sample's
+second-order Taylor expansion. Newton proper then needs about two evaluations: it keeps the
+parameters in the domain (a coordinate held on a bound takes a 1-D step in the other),
+halves steps that would increase f, and takes a converged step (below 1e-6 of the domain)
+on the second-order Taylor expansion at hand.
+
+Certificate (global minimum, no sampling), per box of query space rather than per query:
+the queries are binned into a grid (edge half a certificate cell's size) and each grid
+cell's queries bounded by their own axis-aligned box. For a box b let d_b be the largest
+distance found for its queries. A certificate cell (each span cut in 2) whose Bézier
+bounding box stays farther than d_b from the box holds no point closer than any of its
+queries' results; nor does one on which a component of the gradient of f keeps one sign
+(f falls toward a side that is not a domain edge: no minimum in it). The other cells span a
+rectangle R_b of cells. The gradient and the Hessian of f,
+``[[|S_u|² + S_uu·r, S_u·S_v + S_uv·r], [·, |S_v|² + S_vv·r]]`` with r = S − q, are affine in
+q, so a sign or a positive definiteness that holds at every corner of the box holds for
+every query inside. Where the Hessian is positive definite on R_b, f is strictly convex
+there and a converged result (a constrained stationary point in R_b) is its only minimum,
+hence the global one: every global minimizer lies in a cell not ruled out. The tests are
+exact Bernstein bounds of these polynomials in the cell's parameters (coefficients affine
+in q), the convexity test on cells halved both ways where the whole cell does not settle it
+(up to 3 times). Boxes left open are retried at half the edge, then each query as its own
+box. A query on the surface (distance within roundoff) is its own certificate. The work
+grows with the boxes the queries occupy (few for a smooth motion), not with their number.
+
+Queries left open (near a centre of curvature, a fold, a collapsed edge: f not provably
+convex there) get the general search of :class:`autorig.math.nurbs._SurfaceQueries`, whose
+result is kept where closer.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+from math import comb
+
+import numpy as np
+
+from autorig.math.components import components_dot
+from autorig.math.nurbs import (_bezier_cell_rows, _elevation, _prepare, _sample_params, _span_of, _span_polys,
+                                _SurfaceQueries, on_surface_tolerance2)
+from autorig.math.nurbs_closest import _product_weights
+
+__all__ = ["patch_solvable", "PatchClosest", "solve_patch"]
+
+_EPS = 1e-300
+_BOXES_PER_AXIS = 64
+
+# Rows of an evaluation (18, n): S and its partials, three coordinates each (in this order, so
+# that S, S_v, S_vv and S_u, S_uv are each one block of the evaluation's u-pass).
+_S, _SV, _SVV, _SU, _SUV, _SUU = (slice(3 * i, 3 * i + 3) for i in range(6))
+# A result's rows (9, n): S, S_u, S_v; the rows of an evaluation they come from.
+_OUT_S, _OUT_SU, _OUT_SV = slice(0, 3), slice(3, 6), slice(6, 9)
+_FIRST = np.r_[0:3, 9:12, 3:6]
+
+
+def patch_solvable(cvs_shape, degree_u: int, degree_v: int, weights, periodic_u: bool, periodic_v: bool) -> bool:
+    """Whether :func:`solve_patch` takes a surface: constant (``cvs_shape`` (n_u, n_v, 3)),
+    polynomial, open both ways, of degree >= 2 in both directions."""
+    return (len(cvs_shape) == 3 and cvs_shape[-1] == 3 and weights is None and not (periodic_u or periodic_v)
+            and degree_u >= 2 and degree_v >= 2)
+
+
+def _split(m: int) -> np.ndarray:
+    """(2, m+1, m+1) the Bernstein coefficients of the halves [0, ½] and [½, 1] of a degree-m
+    polynomial from its own (de Casteljau at ½)."""
+    out = np.zeros((2, m + 1, m + 1))
+    for i in range(m + 1):
+        for j in range(i + 1):
+            out[0, i, j] = comb(i, j) / 2.0 ** i
+        for j in range(i, m + 1):
+            out[1, i, j] = comb(m - i, j - i) / 2.0 ** (m - i)
+    return out
+
+
+def _product(a, b):
+    """Bernstein coefficients of the dot product of two vector polynomials given by theirs,
+    a (C, i, j, 3) and b (C, k, l, 3): (C, i+k−1, j+l−1)."""
+    (c, i, j, _), (k, l) = a.shape, b.shape[1:3]
+    pairs = a.reshape(c, i * j, 3) @ np.swapaxes(b.reshape(c, k * l, 3), 1, 2)      # (C, ij, kl): a_ij·b_kl
+    return (pairs.reshape(c, -1) @ _product_matrix(i - 1, j - 1, k - 1, l - 1)).reshape(c, i + k - 1, j + l - 1)
+
+
+@lru_cache(maxsize=32)
+def _product_matrix(pa: int, qa: int, pb: int, qb: int) -> np.ndarray:
+    """((pa+1)(qa+1)(pb+1)(qb+1), (pa+pb+1)(qa+qb+1)): the products a_ij b_kl of two tensor
+    Bernstein polynomials of degrees (pa, qa) and (pb, qb) onto their product's coefficients."""
+    w = np.einsum("ikm,jln->ijklmn", _product_weights(pa, pb), _product_weights(qa, qb))
+    return w.reshape((pa + 1) * (qa + 1) * (pb + 1) * (qb + 1), -1)
+
+
+def _raise(x, shape):
+    """Bernstein coefficients x (C, i, j, 3) raised to the degrees of ``shape`` (i', j')."""
+    x = np.matmul(_elevation(x.shape[1] - 1, shape[0] - 1), x.reshape(len(x), x.shape[1], -1))
+    return np.matmul(_elevation(x.shape[2] // 3 - 1, shape[1] - 1), x.reshape(len(x), shape[0], -1, 3))
+
+
+def _at_points(form, q, cells):
+    """(P, m) the coefficients ``form`` (C, m, 4) (constant, then the factors of −q) at points
+    q (P, 3) for cells (P,) given cell by cell (non-decreasing): one matrix product per cell."""
+    out = np.empty((len(q), form.shape[1]))
+    ends = np.searchsorted(cells, np.arange(len(form) + 1))
+    for c in np.flatnonzero(np.diff(ends)):
+        a, b = ends[c], ends[c + 1]
+        out[a:b] = (q[a:b] @ -form[c, :, 1:].T) + form[c, :, 0]
+    return out
+
+
+class PatchClosest:
+    """Closest-point search on one surface (see the module docstring).
+
+    ``cv`` (n_u, n_v, 3), Maya knots and degrees (>= 2 each)."""
+
+    #: cells per span and direction: the coarse start samples, the fine ones, the certificate's
+    START_PIECES, FINE_PIECES, CERT_PIECES = 2, 16, 2
+    #: halvings of a certificate cell where the corner test does not settle it whole
+    DEPTH = 3
+    #: Newton steps of the start on the fine sample's second-order expansion
+    MODEL_STEPS = 2
+    #: box edges tried (half a certificate cell's extent, then halved), before each query's own
+    BOX_LEVELS = 2
+
+    def __init__(self, cv, knots_u, knots_v, degree_u: int, degree_v: int, iterations: int = 30):
+        self.cv, self.knots_u, self.knots_v = cv, knots_u, knots_v
+        self.pu, self.pv, self.iterations = int(degree_u), int(degree_v), iterations
+        ku, kv = _prepare(knots_u, self.pu), _prepare(knots_v, self.pv)
+        su, sv = _span_polys(ku), _span_polys(kv)
+        self.bu, self.bv, self.ihu, self.ihv = su.breaks, sv.breaks, su.inv_h, sv.inv_h
+        self.ulo, self.uhi, self.vlo, self.vhi = ku.lo, ku.hi, kv.lo, kv.hi
+        self.n_v = len(sv.inv_h)
+        # Power coefficients of every patch in its local parameters (CVs block by span pair).
+        iu = su.first[:, None] + np.arange(self.pu + 1)
+        iv = sv.first[:, None] + np.arange(self.pv + 1)
+        block = cv[iu[:, None, :, None], iv[None, :, None, :]]                   # (Su, Sv, p_u+1, p_v+1, 3)
+        coef = np.einsum("ska,tlb,stabd->stkdl", su.coeff, sv.coeff, block)     # (Su, Sv, k, d, l)
+        coef = coef.reshape(-1, 3 * (self.pu + 1), self.pv + 1)                 # (patches, (k, d), l)
+        # Per patch the v-pass matrices M_b (b = 0, 1, 2): Σ_l M_b[:, l] t_v^l is the b-th
+        # v-derivative (global parameter) of every u-power's coefficient: ((k, d), p_v+1−b) each.
+        h_v = np.tile(sv.inv_h, len(su.inv_h))[:, None, None]
+        self.v_mats = []
+        for b in range(3):
+            scale = np.array([float(np.prod(np.arange(l + 1, l + b + 1))) for l in range(self.pv + 1 - b)])
+            self.v_mats.append(np.ascontiguousarray(coef[:, :, b:] * scale * h_v ** b))
+        self.h_u = np.repeat(su.inv_h, len(sv.inv_h))                           # (patches,) 1/h_u
+        self.n_patch = len(coef)
+        self.cv_scale = float(np.abs(cv).max(initial=0.0))
+        self.on_surface2 = on_surface_tolerance2(cv)
+        self.coarse = self._samples(self.START_PIECES)
+        self.fine = self._samples(self.FINE_PIECES)
+        self._certificate_cells(ku, kv)
+
+    def _samples(self, pieces):
+        """Samples at the centres of each span cut into ``pieces`` both ways: (u (K,), v (K,),
+        evaluation (18, K), cell breaks in u and in v)."""
+        bu = _sample_params(self.knots_u, self.pu, pieces)
+        bv = _sample_params(self.knots_v, self.pv, pieces)
+        uc, vc = 0.5 * (bu[:-1] + bu[1:]), 0.5 * (bv[:-1] + bv[1:])
+        u, v = np.repeat(uc, len(vc)), np.tile(vc, len(uc))
+        return u, v, self.evaluate(u, v), bu, bv
+
+    def _certificate_cells(self, ku, kv):
+        """The certificate's cells (u-major): their index in u and v, the bounding boxes of their
+        Bézier nets, and the Hessian entries' Bernstein coefficients, affine in q: (C, i, j, 4)
+        each for H_uu, H_vv, H_uv, the last axis (constant, −q_x, −q_y, −q_z factors)."""
+        pu, pv, pieces = self.pu, self.pv, self.CERT_PIECES
+        bu = _sample_params(self.knots_u, pu, pieces)
+        bv = _sample_params(self.knots_v, pv, pieces)
+        self.cert_bu, self.cert_bv = bu, bv
+        nu, nv = len(bu) - 1, len(bv) - 1
+        self.cert_iu, self.cert_iv = np.divmod(np.arange(nu * nv), nv)
+        m = _bezier_cell_rows(ku, pieces, kv, pieces)
+        nets = (m @ self.cv.reshape(-1, 3)).reshape(-1, pu + 1, pv + 1, 3)       # (C, p_u+1, p_v+1, 3)
+        self.cert_lo, self.cert_hi = nets.min(axis=(1, 2)), nets.max(axis=(1, 2))   # (C, 3)
+        # partials' nets in the cell's own parameters (a positive rescaling keeps definiteness)
+        n_u, n_v = pu * np.diff(nets, axis=1), pv * np.diff(nets, axis=2)
+        n_uu, n_vv = (pu - 1) * np.diff(n_u, axis=1), (pv - 1) * np.diff(n_v, axis=2)
+        n_uv = pv * np.diff(n_u, axis=2)
+        self.forms = []
+        for first, second, third in ((n_u, n_u, n_uu), (n_v, n_v, n_vv), (n_u, n_v, n_uv)):
+            const = _product(first, second)                                      # S_a·S_b
+            const += _product(third, nets)                                      # + S_ab·S
+            form = np.empty(const.shape + (4,))
+            form[..., 0] = const
+            form[..., 1:] = _raise(third, const.shape[1:])                      # − S_ab·q
+            self.forms.append(form)
+        self.splits = [(_split(f.shape[1] - 1), _split(f.shape[2] - 1)) for f in self.forms]
+        # the gradient's components S_u·(S − q), S_v·(S − q), likewise (C, i, j, 4) each
+        self.slopes = []
+        for first in (n_u, n_v):
+            const = _product(first, nets)
+            form = np.empty(const.shape + (4,))
+            form[..., 0] = const
+            form[..., 1:] = _raise(first, const.shape[1:])
+            self.slopes.append(form.reshape(len(form), -1, 4))
+        # the domain edges each cell touches: low u, high u, low v, high v
+        self.cert_edges = (self.cert_iu == 0, self.cert_iu == nu - 1, self.cert_iv == 0, self.cert_iv == nv - 1)
+
+    # ---- evaluation
+    def _patch_of(self, u, v):
+        """(n,) patch index of clamped parameters and their local parameters (n,) each."""
+        iu, iv = _span_of(u, self.bu), _span_of(v, self.bv)
+        tu = (u - self.bu[iu]) * self.ihu[iu]
+        tv = (v - self.bv[iv]) * self.ihv[iv]
+        return iu * self.n_v + iv, iu, iv, tu, tv
+
+    def evaluate(self, u, v):
+        """(18, n) S, S_v, S_vv, S_u, S_uv, S_uu (coordinate rows; see ``_S`` …) at clamped
+        (u, v) (n,): patch by patch, each patch's parameters one slice where they come grouped
+        by patch (the searches keep them so), else gathered."""
+        patch, iu, iv, tu, tv = self._patch_of(u, v)
+        out = np.empty((18, len(u)))
+        if self.n_patch == 1:
+            self._evaluate_patch(0, iu, iv, tu, tv, out)
+            return out
+        if len(u) < 2 or bool(np.all(patch[1:] >= patch[:-1])):
+            ends = np.searchsorted(patch, np.arange(self.n_patch + 1))
+            for p in np.flatnonzero(np.diff(ends)):
+                at = slice(ends[p], ends[p + 1])
+                self._evaluate_patch(p, iu[at], iv[at], tu[at], tv[at], out[:, at])
+            return out
+        for p in np.flatnonzero(np.bincount(patch, minlength=self.n_patch)):
+            sel = np.flatnonzero(patch == p)
+            part = np.empty((18, len(sel)))
+            self._evaluate_patch(p, iu[sel], iv[sel], tu[sel], tv[sel], part)
+            out[:, sel] = part
+        return out
+
+    def _evaluate_patch(self, p, iu, iv, tu, tv, out):
+        """Fill ``out`` (18, n) for parameters of patch ``p`` (span indices iu, iv and local
+        parameters tu, tv (n,)): the v-pass as three small matrix products against the powers
+        of t_v, then the u-pass on their rows (``Σ_k w_k t_u^k`` and its u-derivatives)."""
+        pu, pv, n = self.pu, self.pv, len(tu)
+        powers = np.empty((max(pu, pv) + 1, n))
+        powers[0] = 1.0
+        powers[1] = tv
+        for k in range(2, pv + 1):
+            np.multiply(powers[k - 1], tv, out=powers[k])
+        w = np.empty((3, 3 * (pu + 1), n))                                      # (b, (k, d), n)
+        for b in range(3):
+            np.matmul(self.v_mats[b][p], powers[:pv + 1 - b], out=w[b])
+        w = w.reshape(3, pu + 1, 3, n)
+        powers[1] = tu
+        for k in range(2, pu + 1):
+            np.multiply(powers[k - 1], tu, out=powers[k])
+        h = self.h_u[p]
+        val = out[0:9].reshape(3, 3, n)                                          # S, S_v, S_vv
+        np.multiply(w[:, 1], powers[1], out=val)
+        val += w[:, 0]
+        d1 = out[9:15].reshape(2, 3, n)                                          # S_u, S_uv
+        np.multiply(w[:2, 1], h, out=d1)
+        d2 = out[15:18]                                                          # S_uu
+        np.multiply(w[0, 2], 2.0 * h * h, out=d2)
+        tmp = np.empty((3, 3, n))                 # (one scratch array for the products)
+        for k in range(2, pu + 1):
+            np.multiply(w[:, k], powers[k], out=tmp)
+            val += tmp
+            np.multiply(w[:2, k], powers[k - 1] * (k * h), out=tmp[:2])
+            d1 += tmp[:2]
+            if k > 2:
+                np.multiply(w[0, k], powers[k - 2] * (k * (k - 1) * h * h), out=tmp[0])
+                d2 += tmp[0]
+
+    # ---- Newton
+    def _step(self, su, sv, e, r, u, v):
+        """The projected Newton step (du, dv) (n,) at (u, v) from the first partials su, sv
+        (3, n) each, the second ones of an evaluation ``e`` (18, n) and the residual r = S − q
+        (3, n), and whether it is a Newton step (``curved``: the Hessian positive definite,
+        else a gradient step). A coordinate on a domain bound whose descent points out is held:
+        a 1-D step in the other."""
+        g_u, g_v = components_dot(su, r), components_dot(sv, r)
+        m_uu, m_vv, m_uv = components_dot(su, su), components_dot(sv, sv), components_dot(su, sv)
+        a = m_uu + components_dot(e[_SUU], r)
+        b = m_uv + components_dot(e[_SUV], r)
+        c = m_vv + components_dot(e[_SVV], r)
+        det = a * c - b * b
+        curved = (det > 1e-14 * np.abs(a * c)) & (a > 0.0)
+        det = np.where(curved, det, 1.0)
+        g_uu, g_vv = np.maximum(m_uu, _EPS), np.maximum(m_vv, _EPS)
+        du = np.where(curved, (c * g_u - b * g_v) / det, g_u / g_uu)
+        dv = np.where(curved, (a * g_v - b * g_u) / det, g_v / g_vv)
+        hold_u = ((u <= self.ulo) & (g_u > 0.0)) | ((u >= self.uhi) & (g_u < 0.0))
+        hold_v = ((v <= self.vlo) & (g_v > 0.0)) | ((v >= self.vhi) & (g_v < 0.0))
+        if np.any(hold_u | hold_v):
+            pos_a, pos_c = a > 0.0, c > 0.0
+            dv = np.where(hold_u, g_v / np.where(pos_c, c, g_vv), dv)
+            du = np.where(hold_v, g_u / np.where(pos_a, a, g_uu), du)
+            du[hold_u], dv[hold_v] = 0.0, 0.0
+            curved = np.where(hold_u, pos_c | hold_v, np.where(hold_v, pos_a, curved))
+        return du, dv, curved
+
+    @staticmethod
+    def _expand(e, du, dv):
+        """S, S_u, S_v (9, n) at a step (du, dv) (n,) from an evaluation ``e`` (18, n) on its
+        second-order Taylor expansion (errors ~step³ and ~step²)."""
+        out = np.empty((9, len(du)))
+        su, sv, suu, suv, svv = e[_SU], e[_SV], e[_SUU], e[_SUV], e[_SVV]
+        np.add(su, suu * du + suv * dv, out=out[_OUT_SU])
+        np.add(sv, suv * du + svv * dv, out=out[_OUT_SV])
+        np.add(e[_S], 0.5 * ((su + out[_OUT_SU]) * du + (sv + out[_OUT_SV]) * dv), out=out[_OUT_S])
+        return out
+
+    def _clamp(self, u, v):
+        return np.minimum(np.maximum(u, self.ulo), self.uhi), np.minimum(np.maximum(v, self.vlo), self.vhi)
+
+    def newton(self, q, u, v, e=None):
+        """Projected 2-D Newton on f from (u, v) (n,) for queries ``q`` (3, n) (``e`` (18, n)
+        the evaluation there, if known). Returns (u, v, S, S_u, S_v at the result (9, n),
+        f = dist² (n,), converged (n,) bool)."""
+        tol_u, tol_v = 1e-9 * (self.uhi - self.ulo), 1e-9 * (self.vhi - self.vlo)
+        taylor_u, taylor_v = 1e-6 * (self.uhi - self.ulo), 1e-6 * (self.vhi - self.vlo)
+        n = len(u)
+        u, v = self._clamp(u, v)
+        e = self.evaluate(u, v) if e is None else e
+        r = e[_S] - q
+        f = components_dot(r, r)
+        out_u, out_v, out_e, out_f = u.copy(), v.copy(), e[_FIRST], f.copy()
+        converged = f <= self.on_surface2
+        active = np.flatnonzero(~converged)
+        if len(active) < n:
+            u, v, e, r, f, q = u[active], v[active], e[:, active], r[:, active], f[active], q[:, active]
+
+        def finish(rows, uu, vv, ee, ff):       # write rows (of the active ones) out as converged
+            at = active[rows]
+            out_u[at], out_v[at], out_e[:, at], out_f[at] = uu, vv, ee, ff
+            converged[at] = True
+
+        for _ in range(self.iterations):
+            if not len(active):
+                break
+            du, dv, curved = self._step(e[_SU], e[_SV], e, r, u, v)
+            cu, cv_ = self._clamp(u - du, v - dv)
+            small = curved & (np.abs(du) <= taylor_u) & (np.abs(dv) <= taylor_v)
+            if np.any(small):
+                # converged: the step on the second-order expansion at hand (error ~step³)
+                k = np.flatnonzero(small)
+                eu, ev = cu[k] - u[k], cv_[k] - v[k]
+                ek = e[:, k]
+                new = self._expand(ek, eu, ev)
+                rk = new[_OUT_S] - q[:, k]
+                fk = components_dot(rk, rk)
+                take = fk <= f[k] + 1e-13 * (1.0 + f[k])
+                finish(k[take], cu[k[take]], cv_[k[take]], new[:, take], fk[take])
+                stay = k[~take]
+                finish(stay, u[stay], v[stay], ek[_FIRST][:, ~take], f[stay])
+                keep = np.flatnonzero(~small)
+                active, u, v, e, r, f, q = (active[keep], u[keep], v[keep], e[:, keep], r[:, keep], f[keep],
+                                            q[:, keep])
+                du, dv, cu, cv_ = du[keep], dv[keep], cu[keep], cv_[keep]
+                if not len(active):
+                    break
+            # line search: the full step, halved where it does not lower f
+            ne = self.evaluate(cu, cv_)
+            nr = ne[_S] - q
+            nf = components_dot(nr, nr)
+            worse = np.flatnonzero(nf > f + 1e-13 * (1.0 + f))
+            for _halving in range(40):
+                if not len(worse):
+                    break
+                du[worse] *= 0.5
+                dv[worse] *= 0.5
+                hu, hv = self._clamp(u[worse] - du[worse], v[worse] - dv[worse])
+                he = self.evaluate(hu, hv)
+                hr = he[_S] - q[:, worse]
+                hf = components_dot(hr, hr)
+                ok = hf <= f[worse] + 1e-13 * (1.0 + f[worse])
+                got = worse[ok]
+                cu[got], cv_[got], ne[:, got], nr[:, got], nf[got] = hu[ok], hv[ok], he[:, ok], hr[:, ok], hf[ok]
+                worse = worse[~ok]
+            # no lower f along a descent step: a minimum within roundoff (it stays where it is)
+            cu[worse], cv_[worse], ne[:, worse], nr[:, worse], nf[worse] = (
+                u[worse], v[worse], e[:, worse], r[:, worse], f[worse])
+            done = ((np.abs(cu - u) <= tol_u) & (np.abs(cv_ - v) <= tol_v)) | (nf <= self.on_surface2)
+            done[worse] = True
+            if np.any(done):
+                k = np.flatnonzero(done)
+                finish(k, cu[k], cv_[k], ne[_FIRST[:, None], k], nf[k])
+                keep = np.flatnonzero(~done)
+                active, u, v, e, r, f, q = (active[keep], cu[keep], cv_[keep], ne[:, keep], nr[:, keep],
+                                            nf[keep], q[:, keep])
+            else:
+                u, v, e, r, f = cu, cv_, ne, nr, nf
+        if len(active):                          # out of iterations: not converged
+            at = active
+            out_u[at], out_v[at], out_e[:, at], out_f[at] = u, v, e[_FIRST], f
+        return out_u, out_v, out_e, out_f, converged
+
+    # ---- start
+    def start(self, q):
+        """Start parameters (u, v) (n,) for queries ``q`` (3, n) (module docstring)."""
+        cu, cv_, ce = self.coarse[:3]
+        d2 = ce[_S].T @ q                                                        # (K, n): |S_k|² − 2 S_k·q
+        d2 *= -2.0
+        d2 += components_dot(ce[_S], ce[_S])[:, None]
+        low = d2.min(axis=0)
+        best = np.zeros(q.shape[1], dtype=np.intp)
+        for k in range(1, len(d2)):
+            best[d2[k] == low] = k
+        e = np.take(ce, best, axis=1)
+        u, v = cu[best], cv_[best]
+        du, dv, _ = self._step(e[_SU], e[_SV], e, e[_S] - q, u, v)
+        u, v = self._clamp(u - du, v - dv)
+        # the fine sample nearest the predicted point (its cell's centre)
+        fu, fv, fe, bu, bv = self.fine
+        cell = _span_of(u, bu) * (len(bv) - 1) + _span_of(v, bv)
+        e = np.take(fe, cell, axis=1)
+        u0, v0 = fu[cell], fv[cell]
+        u, v = u0, v0
+        for _ in range(self.MODEL_STEPS):        # Newton on the sample's Taylor expansion
+            m = self._expand(e, u - u0, v - v0)
+            du, dv, _ = self._step(m[_OUT_SU], m[_OUT_SV], e, m[_OUT_S] - q, u, v)
+            u, v = self._clamp(u - du, v - dv)
+        return u, v
+
+    # ---- certificate
+    def certify(self, q, u, v, f, converged):
+        """(n,) bool: the results (u, v, f = dist²) of queries ``q`` (3, n) are global minima
+        (module docstring: per box of query space; the queries of boxes the test leaves open
+        go into boxes of half the edge, up to ``BOX_LEVELS`` times)."""
+        ok = f <= self.on_surface2
+        check = np.flatnonzero(converged & ~ok)
+        edge = 0.5 * float(np.mean(np.max(self.cert_hi - self.cert_lo, axis=1))) + 1e-300
+        for level in range(self.BOX_LEVELS + 1):
+            if not len(check):
+                break
+            # (the last level: each query its own box of no size, the sharpest test)
+            good = self._certify_boxes(q[:, check], np.sqrt(f[check]), edge if level < self.BOX_LEVELS else None)
+            ok[check[good]] = True
+            check = check[~good]
+            edge *= 0.5
+        return ok
+
+    def _certify_boxes(self, q, dist, edge):
+        """(n,) bool: the box test for queries q (3, n) whose results lie ``dist`` (n,) away,
+        in boxes of ``edge`` (None: each query its own box, its only corner)."""
+        if edge is None:
+            corners = q.T
+            box, at = np.arange(len(corners)), np.arange(len(corners))[:, None]
+            pad = 1e-12 * (1.0 + np.abs(corners))
+            lo, hi = corners - pad, corners + pad
+        else:
+            box, corners, at, lo, hi = self._boxes(q, edge)
+        far = np.zeros(len(lo))
+        np.maximum.at(far, box, dist)                                            # d_b
+        # cells whose Bézier box comes within d_b of the query box may hold a closer point
+        gap = np.maximum(np.maximum(self.cert_lo[None] - hi[:, None], lo[:, None] - self.cert_hi[None]), 0.0)
+        lb = np.sqrt(np.einsum("bcd,bcd->bc", gap, gap))                         # (B, C)
+        near = lb <= (far * (1.0 + 1e-12) + 1e-12 * (1.0 + self.cv_scale))[:, None]
+        near &= ~self._no_minimum(near, corners, at)
+        iu, iv = self.cert_iu, self.cert_iv
+        big = len(iu)
+        u0 = np.where(near, iu, big).min(axis=1)
+        u1 = np.where(near, iu, -1).max(axis=1)
+        v0 = np.where(near, iv, big).min(axis=1)
+        v1 = np.where(near, iv, -1).max(axis=1)
+        inside = (iu >= u0[:, None]) & (iu <= u1[:, None]) & (iv >= v0[:, None]) & (iv <= v1[:, None])
+        # every corner of the box, against every cell of its rectangle
+        need = np.zeros((len(corners), big), dtype=bool)
+        rows, cells = np.nonzero(inside)
+        for k in range(at.shape[1]):
+            need[at[rows, k], cells] = True
+        pc, pv_ = np.nonzero(need.T)                                             # cell by cell
+        positive = np.zeros_like(need)
+        positive[pv_, pc] = self._convex(corners[pv_], pc)
+        box_ok = np.ones(len(lo), dtype=bool)
+        for k in range(at.shape[1]):
+            box_ok &= ~(inside & ~positive[at[:, k]]).any(axis=1)
+        return box_ok[box]
+
+    def _no_minimum(self, near, corners, at):
+        """(B, C) bool for the (box, cell) pairs ``near`` marks: the cell holds no minimum of f
+        for any query in the box. A gradient component whose Bernstein coefficients keep one
+        sign at every corner of the box keeps it over the cell for every query inside (it is
+        affine in q), so f falls toward one side of the cell, which no point of it resists
+        unless that side is a domain edge."""
+        rows, cells = np.nonzero(near)
+        out = np.zeros_like(near)
+        if not len(rows):
+            return out
+        need = np.zeros((len(corners), near.shape[1]), dtype=bool)
+        for k in range(at.shape[1]):
+            need[at[rows, k], cells] = True
+        pc, pv_ = np.nonzero(need.T)                                             # cell by cell
+        signs = np.zeros((4,) + need.shape, dtype=bool)         # g_u > 0, g_u < 0, g_v > 0, g_v < 0
+        for k, slope in enumerate(self.slopes):
+            c = _at_points(slope, corners[pv_], pc)                              # (P, coefficients)
+            margin = 1e-12 * np.abs(c).max(axis=1)
+            signs[2 * k][pv_, pc] = c.min(axis=1) > margin
+            signs[2 * k + 1][pv_, pc] = c.max(axis=1) < -margin
+        for k, edge in enumerate(self.cert_edges):   # g_u > 0: f falls toward low u, unless that is an edge
+            held = signs[k][at[rows, 0], cells]
+            for j in range(1, at.shape[1]):
+                held &= signs[k][at[rows, j], cells]
+            out[rows, cells] |= held & ~edge[cells]
+        return out
+
+    @staticmethod
+    def _boxes(q, edge):
+        """Bin queries q (3, n) into the cells of a grid of ``edge`` and bound each cell's
+        queries by their own axis-aligned box: (box (n,) index, the boxes' corners (V, 3), each
+        box's corners' rows (B, k), its lower and upper bounds (B, 3) each, roundoff allowed).
+        Along an axis where all queries agree the boxes have no thickness (k = 4 or fewer)."""
+        lo = q.min(axis=1)
+        extent = q.max(axis=1) - lo
+        thick = extent > 0.0
+        # at most _BOXES_PER_AXIS grid cells along an axis (queries spread far, a surface of no size)
+        edge = np.where(thick, np.maximum(edge, extent / _BOXES_PER_AXIS), 1.0)
+        count = np.where(thick, np.floor(extent / edge) + 1, 1).astype(np.int64)
+        key = np.zeros(q.shape[1], dtype=np.int64)
+        for d in range(3):           # axis by axis: (n,) temporaries stay small
+            if thick[d]:
+                key *= count[d]
+                key += np.minimum((q[d] - lo[d]) * (1.0 / edge[d]), count[d] - 1.0).astype(np.int64)
+        total = int(np.prod(count))
+        if total <= 8 * len(key):                 # occupied grid cells by counting (no sort)
+            occupied = np.bincount(key, minlength=total) > 0
+            n_box = int(np.count_nonzero(occupied))
+            box = (np.cumsum(occupied) - 1)[key]
+        else:
+            _, box = np.unique(key, return_inverse=True)
+            box = box.reshape(-1)
+            n_box = int(box.max()) + 1
+        b_lo, b_hi = np.full((n_box, 3), np.inf), np.full((n_box, 3), -np.inf)
+        for d in range(3):
+            np.minimum.at(b_lo[:, d], box, q[d])
+            np.maximum.at(b_hi[:, d], box, q[d])
+        pick = np.array([[c[i] if thick[i] else 0 for i in range(3)]
+                         for c in np.ndindex(*(2 if x else 1 for x in thick))], dtype=bool)   # (k, 3)
+        corners = np.where(pick[None], b_hi[:, None], b_lo[:, None]).reshape(-1, 3)
+        pad = 1e-12 * (1.0 + np.abs(b_lo))
+        return box, corners, np.arange(len(corners)).reshape(n_box, -1), b_lo - pad, b_hi + pad
+
+    def _convex(self, q, cells):
+        """(P,) bool for (query point q (P, 3), certificate cell) pairs (cell by cell: ``cells``
+        non-decreasing): the Hessian of f is
+        positive definite on the whole cell, from the Bernstein coefficients of its entries,
+        the cell halved both ways (up to ``DEPTH`` times) where they do not settle it."""
+        grids = [_at_points(form.reshape(len(form), -1, 4), q, cells).reshape(len(q), *form.shape[1:3])
+                 for form in self.forms]                                          # H_uu, H_vv, H_uv
+        root = np.arange(len(q))
+        fail = np.zeros(len(q), dtype=bool)
+        for depth in range(self.DEPTH + 1):
+            g_uu, g_vv, g_uv = grids
+            low_uu, low_vv = g_uu.min(axis=(1, 2)), g_vv.min(axis=(1, 2))
+            top_uv = np.abs(g_uv).max(axis=(1, 2))
+            scale = np.abs(g_uu).max(axis=(1, 2)) * np.abs(g_vv).max(axis=(1, 2)) + top_uv * top_uv
+            good = (low_uu > 0.0) & (low_vv > 0.0) & (low_uu * low_vv > top_uv * top_uv + 1e-12 * scale)
+            open_ = np.flatnonzero(~good)
+            if not len(open_):
+                break
+            if depth == self.DEPTH:
+                fail[root[open_]] = True
+                break
+            root = np.repeat(root[open_], 4)
+            grids = [self._quarter(g[open_], split) for g, split in zip(grids, self.splits)]
+        return ~fail
+
+    @staticmethod
+    def _quarter(g, split):
+        """Bernstein coefficients (P, i, j) → those of the four quarters (4P, i, j) (pair-major)."""
+        su, sv = split
+        halves = np.matmul(su, g[:, None])                                       # (P, 2, i, j)
+        return np.matmul(halves[:, :, None], np.swapaxes(sv, 1, 2)).reshape(-1, g.shape[1], g.shape[2])
+
+    # ---- searches
+    def _grouped(self, u, v):
+        """(n,) permutation grouping parameters (u, v) by patch (patch by patch, in order), or
+        None for a single patch."""
+        if self.n_patch == 1:
+            return None
+        patch = self._patch_of(u, v)[0]
+        return np.concatenate([np.flatnonzero(patch == p) for p in range(self.n_patch)])
+
+    def search(self, q, u0=None, v0=None):
+        """Certified closest points of queries ``q`` (n, 3), Newton from (u0, v0) (n,) each or
+        from :meth:`start`: (u, v, S, S_u, S_v there (9, n), f = dist² (n,), certified (n,)
+        bool)."""
+        qt = np.ascontiguousarray(q.T)
+        if u0 is None:
+            u0, v0 = self.start(qt)
+        else:
+            u0, v0 = self._clamp(np.asarray(u0, dtype=np.float64), np.asarray(v0, dtype=np.float64))
+        order = self._grouped(u0, v0)
+        if order is not None:
+            qt, u0, v0 = qt[:, order], u0[order], v0[order]
+        u, v, e, f, conv = self.newton(qt, u0, v0)
+        ok = self.certify(qt, u, v, f, conv)
+        if order is None:
+            return u, v, e, f, ok
+        out = []
+        for x in (u, v, e, f, ok):
+            y = np.empty_like(x)
+            y[..., order] = x
+            out.append(y)
+        return tuple(out)
+
+
+def solve_patch(cv, q, knots_u, knots_v, degree_u: int, degree_v: int, samples_per_span: int, iterations: int,
+                guess=None):
+    """Closest points of queries q (N, 3) on a surface :func:`patch_solvable` accepts (``cv``
+    (n_u, n_v, 3)): (u, v, pos (N, 3), dist² (N,), partials (2, N, 3) = S_u, S_v). ``guess`` =
+    (u0, v0) (N,) each or None: Newton from there, and the queries it leaves uncertified from
+    the start (kept where closer). The queries the certificate leaves open get the general
+    search of :class:`autorig.math.nurbs._SurfaceQueries` (its result kept where closer)."""
+    search = PatchClosest(cv, knots_u, knots_v, degree_u, degree_v)
+    if guess is None:
+        u, v, e, f, ok = search.search(q)
+    else:
+        u, v, e, f, ok = search.search(q, guess[0], guess[1])
+        redo = np.flatnonzero(~ok)
+        if len(redo):
+            su, sv, se, sf, sok = search.search(q[redo])
+            pick = (sf < f[redo]) | sok
+            at = redo[pick]
+            u[at], v[at], e[:, at], f[at], ok[at] = su[pick], sv[pick], se[:, pick], sf[pick], sok[pick]
+    pos = np.ascontiguousarray(e[_OUT_S].T)
+    part = np.stack([e[_OUT_SU].T, e[_OUT_SV].T])
+    open_rows = np.flatnonzero(~ok)
+    if len(open_rows):
+        general = _SurfaceQueries(cv, None, q[open_rows], knots_u, knots_v, degree_u, degree_v, False, False,
+                                  samples_per_span, iterations)
+        gu, gv, gpos, gf, gpart = general.full_search(np.arange(len(open_rows)))
+        better = gf < f[open_rows]
+        take = open_rows[better]
+        u[take], v[take], pos[take], f[take] = gu[better], gv[better], gpos[better], gf[better]
+        part[:, take] = gpart[:, better]
+    return u, v, pos, f, part
