@@ -130,6 +130,15 @@ def builder(type_name: str) -> Callable:
         raise SpecError(f"component type {type_name!r} has no builder") from None
 
 
+def exact_unit_scale(scale: np.ndarray) -> np.ndarray:
+    """``scale`` (3,) with every element within 1e-12 of 1 made exactly 1.
+
+    A rigid placement under a rigid parent decomposes to a scale of 1 ± a few ulp (the product
+    and the inverse round); left so, the graph would treat the node as scaled (general inverses
+    for it and its children instead of rigid ones)."""
+    return np.where(np.abs(scale - 1.0) <= 1e-12, 1.0, scale)
+
+
 class BuildContext:
     """The state a component builds into: the graph, the rest skeleton, controls and channels."""
 
@@ -233,7 +242,7 @@ class BuildContext:
         order = self.graph.get_attr(f"{node}.rotateOrder")
         self.graph.set_attr(f"{node}.translate", d.translate)
         self.graph.set_attr(f"{node}.rotate", np.rad2deg(matrix_to_euler(d.rotation, order)))
-        self.graph.set_attr(f"{node}.scale", d.scale)
+        self.graph.set_attr(f"{node}.scale", exact_unit_scale(d.scale))
 
     # ------------------------------------------------------------------ controls and channels
     def control(self, component_name: str, control: str, world: np.ndarray, *, space: str | None,

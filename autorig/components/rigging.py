@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from autorig.components.base import BuildContext, make_joint
+from autorig.components.base import BuildContext, exact_unit_scale, make_joint
 from autorig.errors import SpecError
 from autorig.graph.nodes.constraints import blend_rotations, rotation_offset
 from autorig.math import (
@@ -74,7 +74,7 @@ def transform(ctx: BuildContext, name: str, world: np.ndarray, parent: str | Non
     local = decompose(affine_inverse(parent_world) @ np.asarray(world, float))
     ctx.set(f"{node}.translate", local.translate)
     ctx.set(f"{node}.rotate", np.rad2deg(matrix_to_euler(local.rotation, "xyz")))
-    ctx.set(f"{node}.scale", local.scale)
+    ctx.set(f"{node}.scale", exact_unit_scale(local.scale))
     return node
 
 

@@ -29,6 +29,18 @@ def test_bundled_spec_compiles_at_rest(bundled):
         np.testing.assert_allclose(w[joint][0], bundled.rest.world[bundled.rest.index(joint)], atol=1e-9)
 
 
+def test_helper_transforms_placed_rigidly_have_unit_scale_exactly(bundled):
+    # The bundled specs place every helper transform with a rigid frame: each scale must be
+    # exactly 1 (1 ± ulp from the decomposition would make the graph treat it as scaled).
+    g = bundled.graph
+    scales = {n: np.asarray(g.get_attr(f"{n}.scale")) for n in g.nodes("transform")}
+    assert scales
+    near = {n: s for n, s in scales.items() if np.all(np.abs(s - 1.0) < 1e-9)}
+    assert len(near) == len(scales), sorted(set(scales) - set(near))[:5]
+    assert all(np.array_equal(s, np.ones(3)) for s in near.values()), \
+        [(n, s.tolist()) for n, s in near.items() if not np.array_equal(s, np.ones(3))][:5]
+
+
 def _animated_inputs(rig, n, rng):
     """Random values for every translate/rotate channel and a few attributes, n frames."""
     inputs = {}
