@@ -2659,7 +2659,9 @@ def closest_point_on_surface(cvs, knots_u, knots_v, degree_u: int, degree_v: int
     cannot settle get the search above. An animated one (a skinned ribbon, one CV set per
     frame) takes the same 1-D Newton on each query's own frame
     (:func:`autorig.math.nurbs_closest_frames.solve_ruled_frames`): the queries it brings onto the
-    surface are settled (the on-surface shortcut below), the others get the search above.
+    surface are settled (the on-surface shortcut below), and so are the local minima its cell
+    bounds, common to all frames and widened by the CVs' motion, prove global; the others get
+    the search above.
     A constant polynomial open surface of degree >= 2 both ways (a bicubic patch) takes
     :func:`autorig.math.nurbs_closest_patch.solve_patch`: Newton from a sample grid, certified
     global per box of query space (the gradient and Hessian of the distance are affine in the

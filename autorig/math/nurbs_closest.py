@@ -54,10 +54,9 @@ def ruled_direction(cvs_shape, degree_u: int, degree_v: int, weights, periodic_u
                     periodic_v: bool) -> int | None:
     """The linear direction (0 = u, 1 = v) of a surface this module solves, or None: a
     constant (``cvs_shape`` (n_u, n_v, 3)), polynomial, non-periodic surface of degree 1 with
-    exactly 2 CVs in that direction. (An animated surface would need its cell bounds per frame:
-    measured, that costs more than the general search it would save; one frame's shape
-    ``cvs_shape[1:]`` tells whether :func:`solve_ruled_frames` applies, which settles only the
-    queries on the surface.)"""
+    exactly 2 CVs in that direction. (For an animated surface, one frame's shape
+    ``cvs_shape[1:]`` tells whether :func:`autorig.math.nurbs_closest_frames.solve_ruled_frames`
+    applies: it bounds the cells once for all frames, widened by the CVs' motion.)"""
     if len(cvs_shape) != 3 or weights is not None or periodic_u or periodic_v:
         return None
     n_u, n_v = cvs_shape[-3], cvs_shape[-2]

@@ -2,9 +2,15 @@
 
 Each query has its own frame's CVs (N, 2, n, 3). The closest linear parameter is in closed form
 and the curved one comes from 1-D Newton, as in :mod:`autorig.math.nurbs_closest` (constant
-surfaces), but with nothing precomputed per cell: per-frame cell bounds would cost more than the
-general search they would save. Only queries brought onto the surface are settled here (the
-general search's on-surface certificate); the others go to
+surfaces), each query on its own frame (:class:`RuledFrames`). A result is settled when it is on
+the surface (the general search's on-surface certificate), or when Newton converged to a local
+minimum that the certificate of the constant module, on cell bounds common to all frames
+(:class:`_FrameCells`), proves global: every frame's CVs lie in a box per CV, so each cell's
+bounds are those of the boxes' middles widened by what moving the CVs within their boxes can
+change. A cell no moving CV reaches keeps the constant surface's exact bounds, so queries
+there are settled by an O(1) check per query (the cells beyond a window ruled out wholesale
+by a per-cell distance, a few window cells checked per query); near the moving CVs the bounds
+widen with their motion and those queries (like every other left open) go to
 :class:`autorig.math.nurbs._SurfaceQueries`, from the same guess.
 """
 
@@ -13,7 +19,9 @@ from __future__ import annotations
 import numpy as np
 
 from autorig.math.components import components_dot
-from autorig.math.nurbs import _prepare, _sample_params, _span_polys, _SurfaceQueries, basis_functions
+from autorig.math.nurbs import (_bezier_rows, _prepare, _sample_params, _span_polys, _SurfaceQueries, basis_functions,
+                                on_surface_tolerance2)
+from autorig.math.nurbs_closest import _Cells
 
 __all__ = ["RuledFrames", "solve_ruled_frames"]
 
@@ -23,12 +31,12 @@ class RuledFrames:
     animated ribbon: skinned CVs, one set per frame): ``cv`` (N, 2, n, 3) with the linear
     direction second; ``knots`` and ``degree`` the curved direction's Maya knots and degree.
 
-    A lean solve for queries on the surface (a joint riding the ribbon): 1-D Newton on F(v)
-    with the closed-form t (as :class:`RuledClosest`), every evaluation the p+1 CVs of each
-    row's span of its own frame against that span's basis polynomials (Horner), nothing
-    per cell. It accepts only results within ``on_surface2`` (squared) of their query: those
-    are global minima up to roundoff (the on-surface certificate of the general search);
-    the others are left to the caller (the general search).
+    A lean solve: 1-D Newton on F(v) with the closed-form t (as :class:`RuledClosest`), each
+    row's span polynomials (its own frame's p+1 CVs against the span's basis polynomials) made
+    once and kept while v stays on that span, every evaluation Horner on them. Results within
+    ``on_surface2`` (squared) of their query are global minima up to roundoff (the on-surface
+    certificate of the general search); with ``local`` Newton also reports the converged
+    local minima off the surface, for :class:`_FrameCells` to certify.
     """
 
     def __init__(self, cv, q, knots, degree: int, on_surface2: float):
@@ -47,33 +55,48 @@ class RuledFrames:
         self.offsets = ((side * n + j) * 3 + d).reshape(self.p + 1, 6)
         self.frame_size = 6 * n
 
-    def evaluate(self, rows, v, order: int):
+    def span_of(self, v):
+        """(m,) the span holding each v (the last one at the domain's end)."""
+        span = np.searchsorted(self.breaks, v, side="right") - 1
+        return np.minimum(np.maximum(span, 0), len(self.inv_h) - 1)
+
+    def coefficients(self, rows, span):
+        """(p+1 powers, 6, m): the power coefficients, in the span's local parameter, of A's
+        then B's coordinates on span ``span`` (m,) of the frames of ``rows`` (None: every row,
+        in order): the span's p+1 CVs gathered (contiguous in a frame, cheaper than a slice per
+        span present) against its basis polynomials."""
+        p = self.p
+        coef = np.take(self.table, span, axis=1).reshape(p + 1, p + 1, -1)    # (power, CV, m)
+        start = (np.arange(len(span)) if rows is None else rows) * self.frame_size + self.first[span] * 3
+        pts = np.take(self.cv, self.offsets[:, :, None] + start)                # (CV, 6, m)
+        return np.einsum("kjm,jcm->kcm", coef, pts)
+
+    def evaluate(self, rows, v, order: int, at=None):
         """A, D = B − A and their v-derivatives up to ``order`` at v (m,) on the frames of
         ``rows`` (None: every row, in order): (order+1, 3, m) each, each v on its own span
-        (its p+1 CVs gathered: contiguous in a frame, cheaper than a slice per span present)."""
+        (Horner on :meth:`coefficients`; ``at`` = (spans, coefficients) of the v when at hand)."""
         p = self.p
-        span = np.searchsorted(self.breaks, v, side="right") - 1
-        span = np.minimum(np.maximum(span, 0), len(self.inv_h) - 1)
+        span, coef = (self.span_of(v), None) if at is None else at
+        if coef is None:
+            coef = self.coefficients(rows, span)
         inv_h = self.inv_h[span]
         x = (v - self.breaks[span]) * inv_h
-        coef = np.take(self.table, span, axis=1).reshape(p + 1, p + 1, -1)    # (power, CV, m)
-        basis = np.zeros((order + 1, p + 1, len(v)))                          # Horner, with derivatives
-        basis[0] = coef[p]
+        vals = np.zeros((order + 1,) + coef.shape[1:])                          # Horner, with derivatives
+        vals[0] = coef[p]
         for k in range(p - 1, -1, -1):
             for r in range(min(order, p - k), 0, -1):
-                basis[r] *= x
-                basis[r] += r * basis[r - 1]
-            basis[0] *= x
-            basis[0] += coef[k]
+                vals[r] *= x
+                vals[r] += r * vals[r - 1] if r > 1 else vals[0]
+            vals[0] *= x
+            vals[0] += coef[k]
+        scale = inv_h
         for r in range(1, order + 1):
-            basis[r] *= inv_h ** r
-        start = (np.arange(len(v)) if rows is None else rows) * self.frame_size + self.first[span] * 3
-        pts = np.take(self.cv, self.offsets[:, :, None] + start)                # (p+1, 6, m)
-        vals = np.einsum("kjm,jcm->kcm", basis, pts)                           # (order+1, 6, m)
+            vals[r] *= scale
+            scale = scale * inv_h
         a = vals[:, :3]
         return a, vals[:, 3:] - a
 
-    def newton(self, v0, rows=None, iterations: int = 8):
+    def newton(self, v0, rows=None, iterations: int = 8, local: bool = False):
         """1-D Newton from v0 (m,) for queries ``rows`` (None: all, in order): (t (m,) in
         [0, 1], v (m,), pos (m, 3), F = dist² (m,), on (m,) bool: F <= on_surface2, S_t (m, 3)
         = D, S_v (m, 3)); rows not ``on`` hold their last iterate (not a minimum). No line
@@ -82,17 +105,29 @@ class RuledFrames:
         F − g²/h stays above a quarter of F (one headed for a zero of F has a model minimum
         near 0; this one is bound for a minimum off the surface). A step below
         1e-6 of the domain is taken on the second-order Taylor expansion at hand (as in
-        RuledClosest)."""
+        RuledClosest).
+
+        ``local``: rows bound off the surface keep stepping, and ``on`` says "converged to a
+        local minimum" instead (on the surface, or a step below 1e-6 of the domain where
+        F'' > 0, a step held at a domain end included: F' points out of the domain there),
+        for :meth:`_FrameCells.certify` to prove global."""
         v = np.clip(np.asarray(v0, dtype=np.float64), self.kv.lo, self.kv.hi)
         m = len(v)
         taylor = 1e-6 * (self.kv.hi - self.kv.lo)
         out = np.zeros((13, m))                     # t, v, F, on, pos (3), S_t (3), S_v (3)
         active = None                               # the rows still stepping (None: all)
-        for _ in range(iterations + 1):
-            at = slice(None) if active is None else active
+        span = self.span_of(v)
+        coef = self.coefficients(rows, span)        # kept for the rows' spans (refreshed where v leaves one)
+
+        def put(k, t, v, f, flag, pos, s_t, s_v):   # the final state of the active rows k
+            at = k if active is None else active[k]
+            out[0, at], out[1, at], out[2, at], out[3, at] = t, v, f, flag
+            out[4:7, at], out[7:10, at], out[10:13, at] = pos, s_t, s_v
+
+        for it in range(iterations + 1):
             sub = rows if active is None else active if rows is None else rows[active]
             qt = self.qt if sub is None else self.qt[:, sub]
-            (a, a1, a2), (d, d1, d2) = self.evaluate(sub, v, 2)
+            (a, a1, a2), (d, d1, d2) = self.evaluate(sub, v, 2, (span, coef))
             w = qt - a
             dd = components_dot(d, d)
             live = dd > 1e-300
@@ -103,12 +138,20 @@ class RuledFrames:
             sv = a1 + t * d1
             f = components_dot(r, r)
             hit = f <= self.on_surface2
-            state = out[:, at]
-            state[0], state[1], state[2], state[3] = t, v, f, hit
-            state[4:7], state[7:10], state[10:13] = r + qt, d, sv
-            if hit.all():
-                out[:, at] = state
+            first = active is None          # every row's state stored whole (cheap); those stepping on overwrite it
+            if first or it == iterations or hit.all():
+                put(slice(None), t, v, f, hit, r + qt, d, sv)
+            if it == iterations or hit.all():
                 break
+            if 2 * np.count_nonzero(hit) > len(hit):   # most on the surface (warm starts): step only the others
+                if not first:
+                    k = np.flatnonzero(hit)
+                    put(k, t[k], v[k], f[k], True, (r + qt)[:, k], d[:, k], sv[:, k])
+                k = np.flatnonzero(~hit)
+                active = k if active is None else active[k]
+                v, span, coef, t, live, dd, f, qt = v[k], span[k], coef[:, :, k], t[k], live[k], dd[k], f[k], qt[:, k]
+                r, sv, d, d1, a2, d2 = r[:, k], sv[:, k], d[:, k], d1[:, k], a2[:, k], d2[:, k]
+                hit = np.zeros(len(k), dtype=bool)
             # the Newton step on F(v) for every row (those on the surface are not updated)
             svv = a2 + t * d2
             svsv = components_dot(sv, sv)
@@ -117,23 +160,39 @@ class RuledFrames:
             curved = h > 0.0
             g = components_dot(sv, r)
             step = g / np.where(curved, h, 1.0)
-            stalled = ~curved | (f - g * step > 0.25 * f)
+            stalled = ~curved if local else ~curved | (f - g * step > 0.25 * f)
             new_v = np.clip(v - step, self.kv.lo, self.kv.hi)
-            small = curved & (np.abs(step) <= taylor) & ~hit
-            if np.any(small):           # converged: the point there from the expansion at hand
-                dv = new_v - v
-                dt = np.clip(t - b * dv / dd, 0.0, 1.0) - t
-                res = r + d * dt + sv * dv + 0.5 * svv * dv * dv + d1 * dt * dv
+            small = curved & (np.abs(new_v - v) <= taylor) & ~hit
+            stop = np.flatnonzero((hit | stalled) & ~small)
+            if len(stop) and not first:
+                put(stop, t[stop], v[stop], f[stop], hit[stop], (r + qt)[:, stop], d[:, stop], sv[:, stop])
+            n_small = np.count_nonzero(small)
+            if n_small:                 # converged: the point there from the expansion at hand
+                # (every row at once where those are most of all rows, stored by mask: no gathers)
+                whole = active is None and 2 * n_small > len(small)
+                k = slice(None) if whole else np.flatnonzero(small)
+                dv = new_v[k] - v[k]
+                tk, dk, d1k, svk, svvk = t[k], d[:, k], d1[:, k], sv[:, k], svv[:, k]
+                dt = np.clip(tk - b[k] * dv / dd[k], 0.0, 1.0) - tk
+                res = r[:, k] + dk * dt + svk * dv + 0.5 * svvk * dv * dv + d1k * dt * dv
                 fs = components_dot(res, res)
-                taylor_state = np.concatenate([(t + dt)[None], new_v[None], fs[None], (fs <= self.on_surface2)[None],
-                                               res + qt, d + d1 * dv, sv + svv * dv + d1 * dt])
-                np.copyto(state, taylor_state, where=small)
-            out[:, at] = state
+                state = (tk + dt, new_v[k], fs, True if local else fs <= self.on_surface2, res + qt[:, k],
+                         dk + d1k * dv, svk + svvk * dv + d1k * dt)
+                if whole:
+                    for field, x in zip((0, 1, 2, 3, slice(4, 7), slice(7, 10), slice(10, 13)), state):
+                        np.copyto(out[field], x, where=small)
+                else:
+                    put(k, *state)
             going = np.flatnonzero(~(hit | small | stalled))
             if not len(going):
                 break
             active = going if active is None else active[going]
             v = new_v[going]
+            span, coef = span[going], coef[:, :, going]
+            left = np.flatnonzero(self.span_of(v) != span)
+            if len(left):
+                span[left] = self.span_of(v[left])
+                coef[:, :, left] = self.coefficients(active[left] if rows is None else rows[active[left]], span[left])
         return out[0], out[1], out[4:7].T, out[2], out[3] > 0.0, out[7:10].T, out[10:13].T
 
     def sample_start(self, per_span: int, rows=None):
@@ -156,21 +215,190 @@ class RuledFrames:
         return vs[np.argmin(np.einsum("kdm,kdm->km", w, w) - wd, axis=0)]
 
 
+class _FrameCells:
+    """Cells of the curved direction (each span cut into 8; a linear span whole) with bounds
+    that hold on every frame at once, and the certificate they give (see :meth:`certify`).
+
+    ``cv`` (N, 2, n, 3) the frames' CVs (linear direction first). Every frame's CV k lies
+    within δ_k of the reference ``ref`` (the middle of its box over the frames), so every
+    Bézier point of a cell lies within e = Σ_k |M_ik| δ_k of the reference's (M the Bézier
+    rows): the bounds of :class:`autorig.math.nurbs_closest._Cells` on the reference nets,
+    each widened by what such moves can change (ρ by e, the floors of |D| and |S_v| down,
+    the ceilings of |S_vv|, |D_v| and |D·S_v| up, the reach from those). CVs that do not
+    move (δ = 0) leave their cells' bounds exact; only the cells a moving CV reaches widen.
+    ``window``: how many cells either side of a result's cell are checked per query; the
+    cells beyond are ruled out wholesale from :attr:`beyond`.
+    """
+
+    def __init__(self, cv, q, knots, kv, p: int, window: int = 3):
+        self.q, self.window = q, window
+        pieces = 8 if p > 1 else 1
+        breaks = _sample_params(knots, p, pieces)
+        m = _bezier_rows(kv, pieces)                                           # (C(p+1), n)
+        c = len(breaks) - 1
+        lo, hi = cv.min(axis=0), cv.max(axis=0)                                # (2, n, 3)
+        ref = 0.5 * (lo + hi)
+        moved = 0.5 * np.sqrt(np.einsum("snd,snd->sn", hi - lo, hi - lo))      # (2, n): δ
+        nets = (m @ np.concatenate([ref[0], ref[1]], axis=-1)).reshape(c, p + 1, 6)
+        inner = breaks[1:-1]
+        k = np.asarray(knots, dtype=np.float64)
+        kinks = inner[np.count_nonzero(k[None, :] == inner[:, None], axis=1) >= p] if len(inner) else inner
+        self.cells = cells = _Cells(nets, breaks, p, kinks)
+        if np.any(moved > 0.0):
+            _widen(cells, nets, m, moved, np.diff(breaks), p)
+        # Roundoff allowance on distances (as in RuledClosest): 1e-12 of the coordinate scale.
+        extent = max(float(hi.max()), -float(lo.min()))                        # max |CV coordinate|
+        scale = np.sqrt(float(np.einsum("nd,nd->n", q, q).max(initial=0.0)) + 3.0 * extent ** 2)
+        self.pad = 1e-12 * scale + 1e-12
+        d_mid = cells.b_mid - cells.a_mid                                      # (C, 3)
+        dd = np.einsum("cd,cd->c", d_mid, d_mid)
+        # per cell: A_mid, D_mid = B_mid − A_mid, 1/|D_mid|², ρ, reach, piece (one gather per cell asked)
+        self.table = np.concatenate([cells.a_mid.T, d_mid.T, 1.0 / np.maximum(dd, 1e-300)[None], cells.rho[None],
+                                     cells.reach[None], cells.piece[None]])   # (10, C)
+        # beyond[c]: a lower bound on the distance from cell c's strip to any cell more than
+        # ``window`` cells away (their mid segments' distance less both ρ): a query whose
+        # result lies in cell c at distance d has those cells at d' >= beyond[c] − d.
+        gap = _segment_distance(cells.a_mid[:, None], d_mid[:, None], cells.a_mid[None], d_mid[None])
+        gap -= cells.rho[:, None] + cells.rho[None] + self.pad
+        idx = np.arange(c)
+        far = np.abs(idx[:, None] - idx[None]) > window
+        self.beyond = np.where(far, gap, np.inf).min(axis=1, initial=np.inf)
+
+    def cell_of(self, v):
+        """(m,) the cell holding each v (the right one on a break)."""
+        b = self.cells.breaks
+        return np.minimum(np.maximum(np.searchsorted(b, v, side="right") - 1, 0), len(b) - 2)
+
+    def certify(self, rows, v, f):
+        """(m,) bool: the converged local minima (v, F = dist²) of queries ``rows`` (None:
+        all) are global.
+
+        With the result in cell c* at distance d: every cell beyond the window lies at least
+        ``beyond[c*] − d`` from the query, no nearer than d when d <= beyond[c*]/2. In the
+        window, a cell is near when its lower bound |q − mid segment| − ρ comes below d;
+        the near cells must be one run holding c* inside one C¹ piece, each with its
+        residual bound |q − mid segment| + ρ below its reach (F convex there): F is then
+        convex on the run, so the local minimum is its only one, and every other cell is
+        no nearer (as in RuledClosest.certify, on the frames' common bounds)."""
+        cells, pad = self.cells, self.pad
+        home = self.cell_of(v)
+        d_up = np.sqrt(f) * (1.0 + 1e-12) + pad                                # d, rounded up
+        ok = 2.0 * d_up <= self.beyond[home]
+        k = np.flatnonzero(ok)                          # (the others are open already)
+        if len(k) < len(ok):
+            home, d_up = home[k], d_up[k]
+        qt = np.ascontiguousarray((self.q[k] if rows is None else self.q[rows[k]]).T)      # (3, m)
+        good = np.ones(len(k), dtype=bool)
+        last = len(cells.rho) - 1
+        piece = cells.piece[home]
+        for side in (-1, 1):
+            gap = np.zeros(len(k), dtype=bool)          # a cell not near was passed on this side
+            for j in range(0 if side < 0 else 1, self.window + 1):
+                cell = home + side * j
+                inside = (cell >= 0) & (cell <= last)
+                at = np.take(self.table, np.clip(cell, 0, last), axis=1)          # (10, m)
+                low = self._mid_distance(qt, at)
+                rho = at[7]
+                near = inside & ((low < d_up + rho) | (j == 0))
+                convex = low * (1.0 + 1e-12) + pad + rho < at[8]
+                good &= ~near | (convex & (at[9] == piece) & ~gap)
+                gap |= ~near
+        ok[k] = good
+        return ok
+
+    @staticmethod
+    def _mid_distance(qt, at):
+        """(m,) |q − mid segment| for queries qt (3, m) and their cells' rows ``at`` of
+        :attr:`table` (10, m)."""
+        wx, wy, wz = qt[0] - at[0], qt[1] - at[1], qt[2] - at[2]
+        dx, dy, dz = at[3], at[4], at[5]
+        t = np.clip((wx * dx + wy * dy + wz * dz) * at[6], 0.0, 1.0)
+        wx -= t * dx
+        wy -= t * dy
+        wz -= t * dz
+        return np.sqrt(wx * wx + wy * wy + wz * wz)
+
+
+def _widen(cells, nets, m, moved, h, p: int) -> None:
+    """Widen ``cells`` (a :class:`_Cells` of the reference ``nets`` (C, p+1, 6)) to hold for
+    every frame whose CV k of row A (B) lies within ``moved[0, k]`` (``moved[1, k]``) of the
+    reference's; ``m`` (C(p+1), n) the Bézier rows, ``h`` (C,) the cells' widths. The nets of
+    the points and of their v-derivatives are linear in the CVs, so each of their points moves
+    by at most Σ_k |row_k| δ_k; each bound then moves by the most such changes can move it.
+    (The fields only RuledClosest's curvature floor reads, ``a2``/``b2``, stay the reference's.)"""
+    c = len(h)
+    rows = np.abs(m).reshape(c, p + 1, -1)                                    # (C, p+1, n)
+    step = np.diff(m.reshape(c, p + 1, -1), axis=1)                            # (C, p, n)
+    e_a, e_b = rows @ moved[0], rows @ moved[1]                                # (C, p+1)
+    e_da = p * (np.abs(step) @ moved[0]) / h[:, None]                          # (C, p)
+    e_db = p * (np.abs(step) @ moved[1]) / h[:, None]
+    e_dd = (e_a + e_b).max(axis=1)                                             # D = B − A
+    e_sv = np.maximum(e_da.max(axis=1, initial=0.0), e_db.max(axis=1, initial=0.0))
+    e_dv = (e_da + e_db).max(axis=1, initial=0.0)
+    if p > 1:
+        bend = np.abs(np.diff(step, axis=1))                                  # (C, p−1, n)
+        e_vv = p * (p - 1) * np.maximum((bend @ moved[0]).max(axis=1), (bend @ moved[1]).max(axis=1)) / h ** 2
+    else:
+        e_vv = np.zeros(c)
+    pa, pb = nets[..., :3], nets[..., 3:]
+    hh = h[:, None, None]
+    da, db = p * np.diff(pa, axis=-2) / hh, p * np.diff(pb, axis=-2) / hh
+    max_sv = np.maximum(np.sqrt(np.einsum("cid,cid->ci", da, da)).max(axis=1, initial=0.0),
+                        np.sqrt(np.einsum("cid,cid->ci", db, db)).max(axis=1, initial=0.0))
+    dd = pb - pa
+    max_dd = np.sqrt(np.einsum("cid,cid->ci", dd, dd)).max(axis=1)
+    cells.rho = cells.rho + np.maximum(e_a.max(axis=1), e_b.max(axis=1))
+    cells.alpha = np.maximum(np.sqrt(cells.alpha) - e_dd, 0.0) ** 2
+    cells.sigma = np.maximum(np.sqrt(cells.sigma) - e_sv, 0.0) ** 2
+    cells.m_vv = cells.m_vv + e_vv
+    cells.m_dv = cells.m_dv + e_dv
+    # (dd + x)·(s + y) − dd·s = x·s + dd·y + x·y, and the product's weights sum to 1
+    cells.beta = cells.beta + e_dd * max_sv + max_dd * e_sv + e_dd * e_sv
+    cells.collapsed = cells.collapsed & (e_dd == 0.0)
+    cells.reach = cells._convex_reach()
+
+
+def _segment_distance(p0, u, q0, w):
+    """(…,) distance between segments p0 + s·u and q0 + t·w (s, t in [0, 1]), arrays (…, 3)
+    broadcasting: the least of the interior critical point (where it lies inside) and the
+    four endpoint-to-segment distances (the minimum of a convex quadratic on a square is one
+    of them)."""
+    def to_segment(x, a, d):
+        dd = np.einsum("...d,...d->...", d, d)
+        t = np.clip(np.einsum("...d,...d->...", x - a, d) / np.maximum(dd, 1e-300), 0.0, 1.0)
+        r = x - a - t[..., None] * d
+        return np.sqrt(np.einsum("...d,...d->...", r, r))
+
+    r0 = p0 - q0
+    uu, ww, uw = (np.einsum("...d,...d->...", a, b) for a, b in ((u, u), (w, w), (u, w)))
+    ur, wr = np.einsum("...d,...d->...", u, r0), np.einsum("...d,...d->...", w, r0)
+    det = uu * ww - uw * uw
+    live = det > 1e-12 * uu * ww
+    safe = np.where(live, det, 1.0)
+    s, t = (uw * wr - ww * ur) / safe, (uu * wr - uw * ur) / safe
+    inside = live & (s >= 0.0) & (s <= 1.0) & (t >= 0.0) & (t <= 1.0)
+    r = r0 + s[..., None] * u - t[..., None] * w
+    best = np.where(inside, np.sqrt(np.einsum("...d,...d->...", r, r)), np.inf)
+    for d in (to_segment(p0, q0, w), to_segment(p0 + u, q0, w), to_segment(q0, p0, u), to_segment(q0 + w, p0, u)):
+        best = np.minimum(best, d)
+    return best
+
+
 def solve_ruled_frames(cv, q, knots_u, knots_v, degree_u: int, degree_v: int, direction: int,
                        samples_per_span: int, iterations: int, guess=None):
     """Closest points of queries q (N, 3), each on its own frame of an animated ruled surface
     ``cv`` (N, n_u, n_v, 3) (``direction`` from :func:`ruled_direction` of one frame's shape):
     (u, v, pos (N, 3), dist² (N,), partials (2, N, 3) = S_u, S_v). :class:`RuledFrames`
     from the guess (u0, v0) (N,) each (then, for those it leaves, from the nearest sample),
-    or from the nearest sample, settles the queries on the surface; the others get the
-    general search of :class:`autorig.math.nurbs._SurfaceQueries` from the same guess (or
-    its global search), exactly as without this path."""
+    or from the nearest sample, settles the queries it brings onto the surface and the
+    local minima :class:`_FrameCells` certifies global; the others get the general search
+    of :class:`autorig.math.nurbs._SurfaceQueries` from the same guess (or its global
+    search), exactly as without this path."""
     if direction == 1:                       # make the linear direction the first
         rows_cv, knots_t, knots, degree = np.swapaxes(cv, -3, -2), knots_v, knots_u, degree_u
     else:
         rows_cv, knots_t, knots, degree = cv, knots_u, knots_v, degree_v
-    # the general search's on-surface bound (1e-11 of the coordinate scale), from all frames
-    on_surface2 = (1e-11 * max(float(cv.max(initial=0.0)), -float(cv.min(initial=0.0))) + 1e-300) ** 2
+    on_surface2 = on_surface_tolerance2(cv)           # the general search's, from all frames
     frames = RuledFrames(rows_cv, q, knots, degree, on_surface2)
 
     def start(rows):                         # the curved parameter's starts for ``rows`` (None: all)
@@ -178,23 +406,37 @@ def solve_ruled_frames(cv, q, knots_u, knots_v, degree_u: int, degree_v: int, di
             return frames.sample_start(samples_per_span, rows)
         return guess[1 - direction] if rows is None else guess[1 - direction][rows]
 
-    # A probe of every 32nd query first: when it finds few on the surface (queries off it), the
-    # others go to the general search straight away (the lean solve would not settle them).
-    # (When it finds them, every query is solved: no gathers and scatters around the probe.)
+    # Newton to a local minimum on each query's own frame; those on the surface, or certified
+    # global by the frames' common cell bounds (built only when some query needs them), are settled.
+    cells = []
+
+    def settle(rows, out):                   # (m,) bool: the results ``out`` of ``rows`` settled
+        on = out[3] <= on_surface2
+        check = np.flatnonzero(out[4] & ~on)
+        if len(check):
+            if not cells:
+                cells.append(_FrameCells(rows_cv, q, knots, frames.kv, frames.p))
+            on[check] = cells[0].certify(check if rows is None else rows[check], out[1][check], out[3][check])
+        return on
+
+    # Without a guess, a probe of every 32nd query first: when few of them settle (queries well
+    # off the surface), every query goes to the general search straight away.
     n = len(q)
-    probe = np.arange(0, n, 32) if n >= 512 else None
-    solved = None if probe is None else frames.newton(start(probe), probe)
-    if solved is None or np.count_nonzero(solved[4]) >= len(probe) / 8:
-        t, w, pos, f, on, s_t, s_w = frames.newton(start(None))
+    probe = np.arange(0, n, 32) if guess is None and n >= 512 else None
+    if probe is not None and 8 * np.count_nonzero(settle(probe, frames.newton(start(probe), probe,
+                                                                          local=True))) < len(probe):
+        t, w, f, on = np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n, dtype=bool)
+        pos, s_t, s_w = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3))
     else:
-        t, w, pos, f, on, s_t, s_w = (_spread(x, probe, n) for x in solved)
-        on = on > 0.0
-    if guess is not None and np.count_nonzero(on) >= n / 8 and not on.all():
+        t, w, pos, f, conv, s_t, s_w = frames.newton(start(None), local=True)
+        on = settle(None, (t, w, pos, f, conv))
+    if guess is not None and not on.all():
         again = np.flatnonzero(~on)              # a guess that led astray: once more from the samples
-        retry = frames.newton(frames.sample_start(samples_per_span, again), again)
-        hit = again[retry[4]]
-        for whole, part in zip((t, w, pos, f, on, s_t, s_w), retry):
-            whole[hit] = part[retry[4]]
+        retry = frames.newton(frames.sample_start(samples_per_span, again), again, local=True)
+        ok = settle(again, retry)
+        hit = again[ok]
+        for whole, part in zip((t, w, pos, f, on, s_t, s_w), retry[:4] + (ok,) + retry[5:]):
+            whole[hit] = part[ok]
     kt = _prepare(knots_t, 1)
     lin, s_t = kt.lo + t * (kt.hi - kt.lo), s_t / (kt.hi - kt.lo)
     u, v = (lin, w) if direction == 0 else (w, lin)
@@ -212,10 +454,3 @@ def solve_ruled_frames(cv, q, knots_u, knots_v, degree_u: int, degree_v: int, di
         u[open_rows], v[open_rows], pos[open_rows], f[open_rows] = gu, gv, gpos, gf
         part[:, open_rows] = gpart
     return u, v, pos, f, part
-
-
-def _spread(x, rows, n: int) -> np.ndarray:
-    """(n, …) zeros holding ``x`` (m, …) at ``rows`` (bools as 0.0 / 1.0)."""
-    out = np.zeros((n,) + x.shape[1:])
-    out[rows] = x
-    return out

@@ -188,3 +188,170 @@ def test_coherent_rider_on_a_skinned_ribbon_matches_the_global_search():
         np.testing.assert_allclose(u, 0.5, atol=1e-8)
         assert np.all(dist < 1e-9)
         np.testing.assert_allclose(surface.normal(u, v, (s_u, s_v)), surface.normal(gu, gv), atol=1e-8)
+
+
+def _crossing():
+    """Rows that cross (D = B − A passes through 0 mid-strip and changes sign: a bow tie)."""
+    s = np.stack([np.linspace(0, 6, 7), 0.5 * np.sin(np.linspace(0, 6, 7)), np.zeros(7)], -1)
+    off = np.array([0, 0.3, 1.0]) * np.linspace(-1, 1, 7)[:, None]
+    return np.stack([s - off, s + off]), nb.uniform_maya_knots(2, 1), nb.uniform_maya_knots(7, 3), 1, 3
+
+
+def _end_moving(make, frames=FRAMES, seed=3, scale=0.3):
+    """The surface ``make`` with only its last CV of each row moving (the bench's skinned end):
+    (F, n_u, n_v, 3)."""
+    cvs, ku, kv, du, dv = make()
+    anim = np.broadcast_to(cvs, (frames,) + cvs.shape).copy()
+    move = np.random.default_rng(seed).normal(scale=scale, size=(frames, 3))
+    if du == 1 and cvs.shape[0] == 2:
+        anim[:, :, -1] += move[:, None]
+    else:
+        anim[:, -1, :] += move[:, None]
+    return anim, ku, kv, du, dv
+
+
+def _gently_moving(make, frames=FRAMES, seed=8, scale=0.01):
+    """The surface ``make`` with every CV moving a little, each frame differently."""
+    cvs, ku, kv, du, dv = make()
+    move = np.random.default_rng(seed).normal(scale=scale, size=(frames,) + cvs.shape)
+    return cvs[None] + move, ku, kv, du, dv
+
+
+MOTIONS = {"degenerate": _animated, "every": _gently_moving, "end": _end_moving}
+
+
+def test_segment_distance_matches_dense_sampling():
+    """The distance between two segments, against the nearest of a dense grid of point pairs
+    (never above it; below it by no more than the grid's step can hide) and exact cases:
+    parallel, crossing, skew, touching at an end and degenerate (a point) segments."""
+    rng = np.random.default_rng(2)
+    p0, u, q0, w = (rng.normal(size=(300, 3)) for _ in range(4))
+    u[:20] = 2.0 * w[:20]                                           # parallel
+    w[20:30] = 0.0                                                  # a point
+    u[30:40] = w[30:40] = 0.0                                       # two points
+    d = ncf._segment_distance(p0, u, q0, w)
+    s = np.linspace(0, 1, 201)
+    a = p0[:, None] + s[None, :, None] * u[:, None]                 # (n, 201, 3)
+    b = q0[:, None] + s[None, :, None] * w[:, None]
+    grid = np.sqrt(np.sum((a[:, :, None] - b[:, None]) ** 2, -1)).reshape(len(p0), -1).min(-1)
+    slack = 0.5 / 200 * (np.linalg.norm(u, axis=-1) + np.linalg.norm(w, axis=-1))
+    assert np.all(d <= grid + 1e-12)
+    assert np.all(d >= grid - slack - 1e-12)
+    exact = ncf._segment_distance(np.array([[0.0, 0, 0], [0, -1, 0], [0, 0, 0], [0, 0, 0], [3.0, 0, 0]]),
+                                  np.array([[1.0, 0, 0], [0, 2, 0], [1, 0, 0], [1, 0, 0], [0, 0, 0]]),
+                                  np.array([[0.5, 1, 0], [-1, 0, 0], [0.5, -1, 2], [1, 0, 0], [0, 0, 0]]),
+                                  np.array([[1.0, 0, 0], [2, 0, 0], [0, 2, 0], [0, 0, 1], [1, 0, 0]]))
+    np.testing.assert_allclose(exact, [1.0, 0.0, 2.0, 0.0, 2.0], atol=1e-15)
+
+
+@pytest.mark.parametrize("make", SURFACES + [_crossing])
+@pytest.mark.parametrize("moving", list(MOTIONS))
+def test_frame_cells_hold_on_every_frame(make, moving):
+    """The frames' common cell bounds hold on each frame: every strip point S(t, v) of a cell
+    (sampled densely, ``surface_point`` of its frame) lies within ρ of the common mid segment
+    at the same t; where the residual bound is below a cell's reach, F(v) = min_t |S − q|²
+    (from a dense sampling of t) has no negative second difference on the cell. Cells that no
+    moving CV reaches keep the bounds of the constant surface exactly. (Degenerate frames
+    among the others leave no cell convex: nothing to check then but ρ.)"""
+    anim, ku, kv, du, dv = MOTIONS[moving](make)
+    cvs = make()[0]
+    search, knots, degree, linear = _frames_search(anim, np.arange(len(anim)), np.zeros((len(anim), 3)), make)
+    rows = anim if linear == 0 else np.swapaxes(anim, -3, -2)
+    fc = ncf._FrameCells(rows, np.zeros((len(anim), 3)), knots, search.kv, degree)
+    cells = fc.cells
+    breaks = cells.breaks
+    ts = np.linspace(0, 1, 21)
+    (tlo, thi) = nb.knot_domain(ku, du) if linear == 0 else nb.knot_domain(kv, dv)
+    rng = np.random.default_rng(6)
+    checked = 0
+    for c in range(len(breaks) - 1):
+        vs = np.linspace(breaks[c], breaks[c + 1], 41)
+        tt, vv = (x.ravel() for x in np.meshgrid(ts, vs, indexing="ij"))
+        u, v = (tlo + tt * (thi - tlo), vv) if linear == 0 else (vv, tlo + tt * (thi - tlo))
+        mid = (1 - tt)[:, None] * cells.a_mid[c] + tt[:, None] * cells.b_mid[c]
+        for f in range(len(anim)):
+            pts = nb.surface_point(anim[f], ku, kv, du, dv, u, v)
+            assert np.all(np.linalg.norm(pts - mid, axis=-1) <= cells.rho[c] * (1 + 1e-9) + 1e-12)
+            # queries near the cell: F convex where the certificate's residual bound says so
+            if f % 3:                                                        # (a third of the frames: time)
+                continue
+            q = pts[rng.integers(0, len(pts), 6)] + rng.normal(scale=0.1, size=(6, 3))
+            low = ncf._segment_distance(q, np.zeros((6, 3)), cells.a_mid[c], cells.b_mid[c] - cells.a_mid[c])
+            claim = low + fc.pad + cells.rho[c] < cells.reach[c]
+            if not claim.any():
+                continue
+            grid = pts.reshape(len(ts), len(vs), 3)
+            fine = np.linspace(0, 1, 201)
+            a, b = grid[0], grid[-1]                                     # the rows A(v), B(v) on the cell
+            lines = a[None] + fine[:, None, None] * (b - a)[None]          # (201, 41, 3)
+            fv = np.min(np.sum((lines[None] - q[claim][:, None, None]) ** 2, -1), axis=1)   # (k, 41)
+            second = fv[:, 2:] - 2 * fv[:, 1:-1] + fv[:, :-2]
+            # (the sampled min over t errs by up to |D|²·(step/2)²·... from above: a small allowance)
+            tol = 4.0 * np.max(np.sum((b - a) ** 2, -1)) * (0.5 / 200) ** 2 + 1e-12
+            assert np.all(second >= -tol)
+            checked += 1
+    assert checked > 0 or moving == "degenerate"
+    if moving == "end":
+        rows0 = cvs if linear == 0 else np.swapaxes(cvs, 0, 1)
+        still = ncf._FrameCells(rows0[None], np.zeros((1, 3)), knots, search.kv, degree).cells
+        kn = search.kv
+        reaches = np.abs(nb._bezier_rows(kn, 8 if degree > 1 else 1))[:, -1].reshape(len(breaks) - 1, -1).max(1) == 0
+        assert reaches.any()
+        for name in ("rho", "alpha", "sigma", "m_vv", "m_dv", "beta", "reach"):
+            np.testing.assert_array_equal(getattr(cells, name)[reaches], getattr(still, name)[reaches])
+
+
+@pytest.mark.parametrize("make", SURFACES + [_crossing])
+@pytest.mark.parametrize("moving", list(MOTIONS))
+def test_certified_local_minima_are_global(make, moving):
+    """Newton to a local minimum (``local``) from the nearest sample and from random (wrong)
+    starts, on frames bent a little everywhere, strongly at the end, or degenerate: what the
+    frames' certificate accepts is never farther than per-frame brute force, and it accepts
+    many results where the frames stay close (it decides)."""
+    anim, ku, kv, du, dv = MOTIONS[moving](make, seed=7) if moving != "end" else _end_moving(make, scale=0.6)
+    rng = np.random.default_rng(11)
+    q, frames, on = _queries(anim, ku, kv, du, dv, rng)
+    search, knots, degree, linear = _frames_search(anim, frames, q, make)
+    rows = anim[frames] if linear == 0 else np.swapaxes(anim[frames], -3, -2)
+    fc = ncf._FrameCells(rows, q, knots, search.kv, degree)
+    brute = np.empty(len(q))
+    for f in range(len(anim)):
+        brute[frames == f] = _brute_frame(anim[f], ku, kv, du, dv, q[frames == f])
+    lo, hi = nb.knot_domain(knots, degree)
+    total = 0
+    for start in (search.sample_start(4), rng.uniform(lo, hi, len(q)), np.full(len(q), hi)):
+        t, w, pos, f, conv, s_t, s_w = search.newton(start, local=True)
+        assert np.all(np.isfinite(pos)) and np.all(np.isfinite(f))
+        ok = conv & fc.certify(None, w, f)
+        assert np.all(np.sqrt(f[ok]) <= brute[ok] + 1e-9)
+        total += np.count_nonzero(ok)
+    assert total > 0 or moving == "degenerate" or make is _u_shape
+    if make is _ribbon and moving == "end":
+        t, w, pos, f, conv, s_t, s_w = search.newton(search.sample_start(4), local=True)
+        near = np.tile(np.arange(30) * 3 // 30, len(anim)) == 1
+        assert (conv & fc.certify(None, w, f))[near].mean() > 0.5
+
+
+@pytest.mark.parametrize("kind", ["near", "box"])
+def test_large_batches_match_the_general_search(kind):
+    """Batches of >= 512 queries (the probe of every 32nd query decides whether the lean solve
+    runs at all): near a ribbon whose end moves (most settled here) and in a box around it
+    (most left to the general search), the distances and points equal the general search's,
+    and never exceed per-frame brute force."""
+    anim, ku, kv, du, dv = _end_moving(_ribbon, frames=4, scale=0.3)
+    rng = np.random.default_rng(12)
+    n = 640
+    frames = np.repeat(np.arange(4), n // 4)
+    if kind == "near":
+        q = nb.surface_point(anim[frames], ku, kv, du, dv, rng.uniform(0, 1, n), rng.uniform(0, 4, n))
+        q += rng.normal(scale=0.05, size=q.shape)
+    else:
+        q = np.stack([rng.uniform(-1, 7, n), rng.uniform(-1.5, 1.5, n), rng.uniform(-1.5, 1.5, n)], -1)
+    cv = anim[frames]
+    u, v, pos, dist = nb.closest_point_on_surface(cv, ku, kv, du, dv, q)
+    gu, gv, gpos, gf = _general(cv, q, ku, kv, du, dv)
+    np.testing.assert_allclose(dist, np.sqrt(gf), atol=1e-9)
+    unique = np.abs(dist - np.sqrt(gf)) < 1e-12
+    np.testing.assert_allclose(pos[unique], gpos[unique], atol=1e-8)
+    brute = np.concatenate([_brute_frame(anim[f], ku, kv, du, dv, q[frames == f]) for f in range(4)])
+    assert np.all(dist <= brute + 1e-9)
