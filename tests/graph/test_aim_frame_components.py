@@ -28,6 +28,20 @@ def test_bit_identical_to_the_packed_steps(seed):
     assert np.array_equal(carry["aim"], last_aim) and np.array_equal(carry["up"], last_up)
 
 
+@pytest.mark.parametrize("up", [(0.0, 1.0, 0.0), (0.3, -2.0, 0.7)])
+def test_constant_up_is_bit_identical_to_the_packed_steps(up):
+    """worldUpType scene / vector: a constant up (3,) under an animated aim; as on the general path,
+    the last aim goes to ``carry`` but no up history (the up is the same in every frame)."""
+    rng = np.random.default_rng(4)
+    aim = rng.normal(size=(257, 3)) * rng.uniform(0.01, 100.0, size=(257, 1))
+    up = np.array(up)
+    carry = {}
+    got = matrix_from_components(_aim_frame_animated(aim, up, carry))
+    frame, last_aim, _ = _packed_frame(aim, up)
+    assert np.array_equal(got, frame)
+    assert list(carry) == ["aim"] and np.array_equal(carry["aim"], last_aim)
+
+
 def test_custom_axes_rotation_is_orthonormal_and_aims():
     rng = np.random.default_rng(5)
     aim, up = rng.normal(size=(64, 3)), rng.normal(size=(64, 3))
@@ -37,7 +51,7 @@ def test_custom_axes_rotation_is_orthonormal_and_aims():
     assert np.all(np.einsum("fi,fi->f", r[..., :, 0], up) > 0.0)        # upVector X toward the up
 
 
-@pytest.mark.parametrize("case", ["zero aim", "up along aim", "zero up", "constant up", "constant aim"])
+@pytest.mark.parametrize("case", ["zero aim", "up along aim", "zero up", "constant up along aim", "constant aim"])
 def test_degenerate_or_constant_input_is_left_to_the_general_path(case):
     rng = np.random.default_rng(3)
     aim, up = rng.normal(size=(16, 3)), rng.normal(size=(16, 3))
@@ -47,8 +61,9 @@ def test_degenerate_or_constant_input_is_left_to_the_general_path(case):
         up[7] = 2.5 * aim[7]
     elif case == "zero up":
         up[2] = 0.0
-    elif case == "constant up":
+    elif case == "constant up along aim":
         up = up[0]
+        aim[5] = -3.0 * up
     else:
         aim = aim[0]
     carry = {"aim": np.array([1.0, 0.0, 0.0])}
@@ -71,3 +86,13 @@ def test_still_aim_under_an_animated_up_keeps_the_up_history():
         assert np.allclose(r[f], matrix_from_components(_aim_rotation_comp(aim, up[f])), atol=1e-15)
     a = normalize(aim)
     assert np.allclose(carry["up"], normalize(cross(normalize(cross(a, normalize(up[-1]))), a)), atol=1e-15)
+
+
+@pytest.mark.parametrize("axes", [((1.0, 0.0, 0.0), (0.0, 1.0, 0.0)), ((1.0, -0.0, 0.0), (0.0, 1.0, 0.0)),
+                                  ((1.0, 0.0, 0.0), (0.0, 2.0, 0.0)), ((0.0, 0.0, 1.0), (1.0, 0.0, 0.0))])
+def test_local_axes_frame_is_frame_from_axes(axes):
+    """The default aimVector X / upVector Y skip frame_from_axes: the same bytes as building it."""
+    from autorig.graph.nodes.constraints import _aim_frame_local
+
+    aim_vector, up_vector = (np.array(v) for v in axes)
+    assert _aim_frame_local(aim_vector, up_vector).tobytes() == frame_from_axes(aim_vector, up_vector).tobytes()

@@ -603,7 +603,7 @@ def _aim_rotation_comp(aim, up, aim_vector=(1.0, 0.0, 0.0), up_vector=(0.0, 1.0,
     """:func:`aim_rotation` as a component matrix (see :func:`matrix_components`)."""
     aim = _f(aim)
     up = _f(up)
-    local = frame_from_axes(_f(aim_vector), _f(up_vector))
+    local = _aim_frame_local(aim_vector, up_vector)
     world = None if minimal else _aim_frame_animated(aim, up, carry)
     if world is not None:
         return world if _is_identity(local) else components_matmul(world, components_transpose(matrix_components(local)))
@@ -644,23 +644,39 @@ def _aim_rotation_comp(aim, up, aim_vector=(1.0, 0.0, 0.0), up_vector=(0.0, 1.0,
     return components_matmul(world, components_transpose(matrix_components(local)))
 
 
+# aimVector X, upVector Y: their frame is the identity
+_DEFAULT_AIM_AXES = np.array([1.0, 0.0, 0.0, 0.0, 1.0, 0.0]).tobytes()
+
+
+def _aim_frame_local(aim_vector, up_vector) -> np.ndarray:
+    """The constrained object's axes ``Bl (..., 3, 3)`` of :func:`_aim_rotation_comp`:
+    ``frame_from_axes(aim_vector, up_vector)``; the default axes (these exact bits, signed zeros
+    included) give the identity it returns for them, without building it."""
+    a, u = _f(aim_vector), _f(up_vector)
+    if a.shape == u.shape == (3,) and a.tobytes() + u.tobytes() == _DEFAULT_AIM_AXES:
+        return np.eye(3)
+    return frame_from_axes(a, u)
+
+
 def _aim_frame_animated(aim, up, carry):
     """The world frame ``[a, y, a × y]`` of :func:`_aim_rotation_comp` as a component matrix, for
-    animated ``aim`` and ``up (F, 3)`` with no degenerate frame (aim zero, up parallel to it): the
-    steps of ``normalize``, ``cross``, ``norm`` and :func:`autorig.math.frame_from_axes` on contiguous
-    components (the same operations in the same order: the same bits), with no packed ``(F, 3)`` or
-    ``(F, 3, 3)`` intermediates. None for any other input (the caller's general path, which also
-    keeps the history in ``carry``); ``carry`` is only written on success."""
-    if aim.ndim != 2 or up.shape != aim.shape:
+    animated ``aim (F, 3)`` and an animated ``up (F, 3)`` or constant ``up (3,)`` (worldUpType
+    scene or vector) with no degenerate frame (aim zero, up parallel to it): the steps of
+    ``normalize``, ``cross``, ``norm`` and :func:`autorig.math.frame_from_axes` on components (the
+    same operations in the same order: the same bits), with no packed ``(F, 3)`` or ``(F, 3, 3)``
+    intermediates. None for any other input (the caller's general path, which also keeps the
+    history in ``carry``); ``carry`` is only written on success, as the general path writes it
+    (the last up only for an animated up)."""
+    if aim.ndim != 2 or up.shape not in (aim.shape, (3,)):
         return None
     n = np.sqrt(aim[:, 0] * aim[:, 0] + aim[:, 1] * aim[:, 1] + aim[:, 2] * aim[:, 2])
     if not np.all(n > _EPS):
         return None
     a = [aim[:, c] / n for c in range(3)]                                  # normalize(aim)
-    n = np.sqrt(up[:, 0] * up[:, 0] + up[:, 1] * up[:, 1] + up[:, 2] * up[:, 2])
+    n = np.sqrt(up[..., 0] * up[..., 0] + up[..., 1] * up[..., 1] + up[..., 2] * up[..., 2])
     if not np.all(n > _EPS):
         return None
-    u = [up[:, c] / n for c in range(3)]                                   # normalize(up)
+    u = [up[..., c] / n for c in range(3)]                                 # normalize(up)
     side = components_cross(a, u)
     if not np.all(np.sqrt(side[0] * side[0] + side[1] * side[1] + side[2] * side[2]) > _PARALLEL_EPS):
         return None
@@ -680,7 +696,8 @@ def _aim_frame_animated(aim, up, carry):
     t = components_cross(p, q)
     if carry is not None:
         carry["aim"] = np.array([x[-1] for x in a])
-        carry["up"] = normalize(cross(normalize(np.array([x[-1] for x in side])), carry["aim"]))
+        if up.ndim > 1:
+            carry["up"] = normalize(cross(normalize(np.array([x[-1] for x in side])), carry["aim"]))
     return (p[0], q[0], t[0]), (p[1], q[1], t[1]), (p[2], q[2], t[2])
 
 
@@ -1344,9 +1361,15 @@ def surface_normal_at_closest(geometry, points, plug: str = "target.targetGeomet
 
     if isinstance(geometry, NurbsSurfaceData):
         # Frames of one evaluation chunk are consecutive: warm-started from a few global solves.
-        # The solve's own S_u, S_v give the normal (no second evaluation of the surface).
+        # The solve's own S_u, S_v give the normal (no second evaluation of the surface):
+        # normalize(S_u × S_v) on components, the operations of nurbs.surface_normal (the same
+        # bits); where S_u × S_v vanishes (a collapsed edge) its nudged evaluation takes over.
         u, v, _, _, s_u, s_v = geometry.closest_point_coherent(points, partials=True)
-        return geometry.normal(u, v, (s_u, s_v))
+        n = components_cross(vector_components(s_u), vector_components(s_v))
+        length = np.sqrt(n[0] * n[0] + n[1] * n[1] + n[2] * n[2])
+        if not np.all(length > 1e-14):
+            return geometry.normal(u, v, (s_u, s_v))
+        return vector_from_components(tuple(x / length for x in n), np.shape(length))
     if isinstance(geometry, MeshData):
         return geometry.closest_point(points)["normal"]
     raise GraphError(f"{plug} must be a nurbsSurface or a mesh for normalConstraint, "
@@ -1383,9 +1406,12 @@ class NormalConstraint(NodeType):
                                                 axis=-1))
         pivot = _constrained_world_pivot(inp)
         normals = [surface_normal_at_closest(geo, pivot, f"{inp.node}.target.targetGeometry") for geo, _ in targets]
-        lead = _frames_of(*((n, 1) for n in normals))
-        normals = np.stack([np.broadcast_to(n, lead + (3,)) for n in normals], axis=-2)
-        aim = np.sum(normals * w[..., None], axis=-2)
+        if len(normals) == 1:   # the weighted sum of one normal (the same bits, without the stack)
+            aim = normals[0] * w[..., 0, None]
+        else:
+            lead = _frames_of(*((n, 1) for n in normals))
+            normals = np.stack([np.broadcast_to(n, lead + (3,)) for n in normals], axis=-2)
+            aim = np.sum(normals * w[..., None], axis=-2)
         out = _aim_output(inp, aim, pivot)
         return {"constraintRotate": _rest_where_inactive(out, rest, active)}
 
