@@ -74,9 +74,10 @@ def patch_solvable(cvs_shape, degree_u: int, degree_v: int, weights, periodic_u:
             and degree_u >= 2 and degree_v >= 2)
 
 
+@lru_cache(maxsize=16)
 def _split(m: int) -> np.ndarray:
     """(2, m+1, m+1) the Bernstein coefficients of the halves [0, ½] and [½, 1] of a degree-m
-    polynomial from its own (de Casteljau at ½)."""
+    polynomial from its own (de Casteljau at ½; shared, read only)."""
     out = np.zeros((2, m + 1, m + 1))
     for i in range(m + 1):
         for j in range(i + 1):
@@ -108,14 +109,25 @@ def _raise(x, shape):
     return np.matmul(_elevation(x.shape[2] // 3 - 1, shape[1] - 1), x.reshape(len(x), shape[0], -1, 3))
 
 
-def _at_points(form, q, cells):
-    """(P, m) the coefficients ``form`` (C, m, 4) (constant, then the factors of −q) at points
-    q (P, 3) for cells (P,) given cell by cell (non-decreasing): one matrix product per cell."""
-    out = np.empty((len(q), form.shape[1]))
-    ends = np.searchsorted(cells, np.arange(len(form) + 1))
+def _affine(forms):
+    """Coefficients affine in q, (C, i, j, 4) each (constant, then the factors of −q), stacked
+    for :func:`_at_points`: (constant (C, m), factors of q (C, m, 3)), m = Σ i·j."""
+    flat = np.concatenate([f.reshape(len(f), -1, 4) for f in forms], axis=1)
+    return np.ascontiguousarray(flat[..., 0]), np.ascontiguousarray(-flat[..., 1:])
+
+
+def _at_points(affine, q, cells):
+    """(m, P) the coefficients ``affine`` (from :func:`_affine`) at points q (P, 3) for cells
+    (P,) given cell by cell (non-decreasing): one matrix product per cell. Coefficient-major,
+    so that the bounds over a cell's coefficients reduce along the long, contiguous axis."""
+    const, gain = affine
+    qt = np.ascontiguousarray(q.T)
+    out = np.empty((const.shape[1], len(q)))
+    ends = np.searchsorted(cells, np.arange(len(const) + 1))
     for c in np.flatnonzero(np.diff(ends)):
         a, b = ends[c], ends[c + 1]
-        out[a:b] = (q[a:b] @ -form[c, :, 1:].T) + form[c, :, 0]
+        np.matmul(gain[c], qt[:, a:b], out=out[:, a:b])
+        out[:, a:b] += const[c][:, None]
     return out
 
 
@@ -196,15 +208,18 @@ class PatchClosest:
             form[..., 0] = const
             form[..., 1:] = _raise(third, const.shape[1:])                      # − S_ab·q
             self.forms.append(form)
+        self.hessian = _affine(self.forms)
         self.splits = [(_split(f.shape[1] - 1), _split(f.shape[2] - 1)) for f in self.forms]
         # the gradient's components S_u·(S − q), S_v·(S − q), likewise (C, i, j, 4) each
-        self.slopes = []
+        slopes = []
         for first in (n_u, n_v):
             const = _product(first, nets)
             form = np.empty(const.shape + (4,))
             form[..., 0] = const
             form[..., 1:] = _raise(first, const.shape[1:])
-            self.slopes.append(form.reshape(len(form), -1, 4))
+            slopes.append(form)
+        self.slopes, self.slope_u_size = _affine(slopes), slopes[0].shape[1] * slopes[0].shape[2]
+        self.slope_spread = (np.zeros_like(self.slopes[0]), np.abs(self.slopes[1]))   # (their bounds over a box)
         # the domain edges each cell touches: low u, high u, low v, high v
         self.cert_edges = (self.cert_iu == 0, self.cert_iu == nu - 1, self.cert_iv == 0, self.cert_iv == nv - 1)
 
@@ -287,10 +302,13 @@ class PatchClosest:
         c = m_vv + components_dot(e[_SVV], r)
         det = a * c - b * b
         curved = (det > 1e-14 * np.abs(a * c)) & (a > 0.0)
-        det = np.where(curved, det, 1.0)
         g_uu, g_vv = np.maximum(m_uu, _EPS), np.maximum(m_vv, _EPS)
-        du = np.where(curved, (c * g_u - b * g_v) / det, g_u / g_uu)
-        dv = np.where(curved, (a * g_v - b * g_u) / det, g_v / g_vv)
+        if np.all(curved):                      # (the common case: Newton steps only)
+            du, dv = (c * g_u - b * g_v) / det, (a * g_v - b * g_u) / det
+        else:
+            det = np.where(curved, det, 1.0)
+            du = np.where(curved, (c * g_u - b * g_v) / det, g_u / g_uu)
+            dv = np.where(curved, (a * g_v - b * g_u) / det, g_v / g_vv)
         hold_u = ((u <= self.ulo) & (g_u > 0.0)) | ((u >= self.uhi) & (g_u < 0.0))
         hold_v = ((v <= self.vlo) & (g_v > 0.0)) | ((v >= self.vhi) & (g_v < 0.0))
         if np.any(hold_u | hold_v):
@@ -330,7 +348,8 @@ class PatchClosest:
         converged = f <= self.on_surface2
         active = np.flatnonzero(~converged)
         if len(active) < n:
-            u, v, e, r, f, q = u[active], v[active], e[:, active], r[:, active], f[active], q[:, active]
+            u, v, f = u[active], v[active], f[active]
+            e, r, q = np.take(e, active, axis=1), np.take(r, active, axis=1), np.take(q, active, axis=1)
 
         def finish(rows, uu, vv, ee, ff):       # write rows (of the active ones) out as converged
             at = active[rows]
@@ -347,20 +366,22 @@ class PatchClosest:
                 # converged: the step on the second-order expansion at hand (error ~step³)
                 k = np.flatnonzero(small)
                 eu, ev = cu[k] - u[k], cv_[k] - v[k]
-                ek = e[:, k]
+                ek = np.take(e, k, axis=1)
                 new = self._expand(ek, eu, ev)
-                rk = new[_OUT_S] - q[:, k]
+                rk = new[_OUT_S] - np.take(q, k, axis=1)
                 fk = components_dot(rk, rk)
                 take = fk <= f[k] + 1e-13 * (1.0 + f[k])
                 finish(k[take], cu[k[take]], cv_[k[take]], new[:, take], fk[take])
                 stay = k[~take]
                 finish(stay, u[stay], v[stay], ek[_FIRST][:, ~take], f[stay])
-                keep = np.flatnonzero(~small)
-                active, u, v, e, r, f, q = (active[keep], u[keep], v[keep], e[:, keep], r[:, keep], f[keep],
-                                            q[:, keep])
-                du, dv, cu, cv_ = du[keep], dv[keep], cu[keep], cv_[keep]
+                rows = np.flatnonzero(~small)
+                # (e and r stay whole: only a step that lowers nothing reads them again, through rows)
+                active, u, v, f, q = active[rows], u[rows], v[rows], f[rows], np.take(q, rows, axis=1)
+                du, dv, cu, cv_ = du[rows], dv[rows], cu[rows], cv_[rows]
                 if not len(active):
                     break
+            else:
+                rows = None
             # line search: the full step, halved where it does not lower f
             ne = self.evaluate(cu, cv_)
             nr = ne[_S] - q
@@ -380,16 +401,18 @@ class PatchClosest:
                 cu[got], cv_[got], ne[:, got], nr[:, got], nf[got] = hu[ok], hv[ok], he[:, ok], hr[:, ok], hf[ok]
                 worse = worse[~ok]
             # no lower f along a descent step: a minimum within roundoff (it stays where it is)
-            cu[worse], cv_[worse], ne[:, worse], nr[:, worse], nf[worse] = (
-                u[worse], v[worse], e[:, worse], r[:, worse], f[worse])
+            if len(worse):
+                held = worse if rows is None else rows[worse]
+                cu[worse], cv_[worse], ne[:, worse], nr[:, worse], nf[worse] = (
+                    u[worse], v[worse], e[:, held], r[:, held], f[worse])
             done = ((np.abs(cu - u) <= tol_u) & (np.abs(cv_ - v) <= tol_v)) | (nf <= self.on_surface2)
             done[worse] = True
             if np.any(done):
                 k = np.flatnonzero(done)
                 finish(k, cu[k], cv_[k], ne[_FIRST[:, None], k], nf[k])
                 keep = np.flatnonzero(~done)
-                active, u, v, e, r, f, q = (active[keep], cu[keep], cv_[keep], ne[:, keep], nr[:, keep],
-                                            nf[keep], q[:, keep])
+                active, u, v, f = active[keep], cu[keep], cv_[keep], nf[keep]
+                e, r, q = np.take(ne, keep, axis=1), np.take(nr, keep, axis=1), np.take(q, keep, axis=1)
             else:
                 u, v, e, r, f = cu, cv_, ne, nr, nf
         if len(active):                          # out of iterations: not converged
@@ -436,7 +459,8 @@ class PatchClosest:
             if not len(check):
                 break
             # (the last level: each query its own box of no size, the sharpest test)
-            good = self._certify_boxes(q[:, check], np.sqrt(f[check]), edge if level < self.BOX_LEVELS else None)
+            good = self._certify_boxes(np.take(q, check, axis=1), np.sqrt(f[check]),
+                                       edge if level < self.BOX_LEVELS else None)
             ok[check[good]] = True
             check = check[~good]
             edge *= 0.5
@@ -458,7 +482,7 @@ class PatchClosest:
         gap = np.maximum(np.maximum(self.cert_lo[None] - hi[:, None], lo[:, None] - self.cert_hi[None]), 0.0)
         lb = np.sqrt(np.einsum("bcd,bcd->bc", gap, gap))                         # (B, C)
         near = lb <= (far * (1.0 + 1e-12) + 1e-12 * (1.0 + self.cv_scale))[:, None]
-        near &= ~self._no_minimum(near, corners, at)
+        near &= ~self._no_minimum(near, lo, hi)
         iu, iv = self.cert_iu, self.cert_iv
         big = len(iu)
         u0 = np.where(near, iu, big).min(axis=1)
@@ -469,41 +493,35 @@ class PatchClosest:
         # every corner of the box, against every cell of its rectangle
         need = np.zeros((len(corners), big), dtype=bool)
         rows, cells = np.nonzero(inside)
-        for k in range(at.shape[1]):
-            need[at[rows, k], cells] = True
+        need[at[rows], cells[:, None]] = True
         pc, pv_ = np.nonzero(need.T)                                             # cell by cell
         positive = np.zeros_like(need)
         positive[pv_, pc] = self._convex(corners[pv_], pc)
-        box_ok = np.ones(len(lo), dtype=bool)
-        for k in range(at.shape[1]):
-            box_ok &= ~(inside & ~positive[at[:, k]]).any(axis=1)
+        box_ok = ~(inside & ~positive[at].all(axis=1)).any(axis=1)
         return box_ok[box]
 
-    def _no_minimum(self, near, corners, at):
+    def _no_minimum(self, near, lo, hi):
         """(B, C) bool for the (box, cell) pairs ``near`` marks: the cell holds no minimum of f
-        for any query in the box. A gradient component whose Bernstein coefficients keep one
-        sign at every corner of the box keeps it over the cell for every query inside (it is
-        affine in q), so f falls toward one side of the cell, which no point of it resists
-        unless that side is a domain edge."""
-        rows, cells = np.nonzero(near)
+        for any query in the box (bounds lo, hi (B, 3)). A gradient component whose Bernstein
+        coefficients keep one sign over the box keeps it over the cell for every query inside,
+        so f falls toward one side of the cell, which no point of it resists unless that side is
+        a domain edge. The coefficients are affine in q: over a box each lies within its value at
+        the centre ± |its factors of q| · the half extent (exact bounds, a corner attains them)."""
+        cells, rows = np.nonzero(near.T)                                         # cell by cell
         out = np.zeros_like(near)
         if not len(rows):
             return out
-        need = np.zeros((len(corners), near.shape[1]), dtype=bool)
-        for k in range(at.shape[1]):
-            need[at[rows, k], cells] = True
-        pc, pv_ = np.nonzero(need.T)                                             # cell by cell
-        signs = np.zeros((4,) + need.shape, dtype=bool)         # g_u > 0, g_u < 0, g_v > 0, g_v < 0
-        for k, slope in enumerate(self.slopes):
-            c = _at_points(slope, corners[pv_], pc)                              # (P, coefficients)
-            margin = 1e-12 * np.abs(c).max(axis=1)
-            signs[2 * k][pv_, pc] = c.min(axis=1) > margin
-            signs[2 * k + 1][pv_, pc] = c.max(axis=1) < -margin
-        for k, edge in enumerate(self.cert_edges):   # g_u > 0: f falls toward low u, unless that is an edge
-            held = signs[k][at[rows, 0], cells]
-            for j in range(1, at.shape[1]):
-                held &= signs[k][at[rows, j], cells]
-            out[rows, cells] |= held & ~edge[cells]
+        centre = _at_points(self.slopes, 0.5 * (lo + hi)[rows], cells)           # (coefficients, pairs)
+        spread = _at_points(self.slope_spread, 0.5 * (hi - lo)[rows], cells)
+        low, top = centre - spread, centre + spread
+        falls = np.zeros(len(rows), dtype=bool)
+        for k, at in enumerate((slice(0, self.slope_u_size), slice(self.slope_u_size, None))):
+            least, most = low[at].min(axis=0), top[at].max(axis=0)
+            margin = 1e-12 * np.maximum(most, -least)
+            # g > 0: f falls toward the low side, unless that is a domain edge; g < 0: the high side
+            falls |= (least > margin) & ~self.cert_edges[2 * k][cells]
+            falls |= (most < -margin) & ~self.cert_edges[2 * k + 1][cells]
+        out[rows, cells] = falls
         return out
 
     @staticmethod
@@ -547,15 +565,20 @@ class PatchClosest:
         non-decreasing): the Hessian of f is
         positive definite on the whole cell, from the Bernstein coefficients of its entries,
         the cell halved both ways (up to ``DEPTH`` times) where they do not settle it."""
-        grids = [_at_points(form.reshape(len(form), -1, 4), q, cells).reshape(len(q), *form.shape[1:3])
-                 for form in self.forms]                                          # H_uu, H_vv, H_uv
+        coef = _at_points(self.hessian, q, cells)                               # (m, P)
+        grids, at = [], 0
+        for form in self.forms:                                                  # H_uu, H_vv, H_uv (i, j, P)
+            i, j = form.shape[1:3]
+            grids.append(coef[at:at + i * j].reshape(i, j, -1))
+            at += i * j
         root = np.arange(len(q))
         fail = np.zeros(len(q), dtype=bool)
         for depth in range(self.DEPTH + 1):
             g_uu, g_vv, g_uv = grids
-            low_uu, low_vv = g_uu.min(axis=(1, 2)), g_vv.min(axis=(1, 2))
-            top_uv = np.abs(g_uv).max(axis=(1, 2))
-            scale = np.abs(g_uu).max(axis=(1, 2)) * np.abs(g_vv).max(axis=(1, 2)) + top_uv * top_uv
+            low_uu, low_vv = g_uu.min(axis=(0, 1)), g_vv.min(axis=(0, 1))
+            top_uv = np.maximum(g_uv.max(axis=(0, 1)), -g_uv.min(axis=(0, 1)))
+            # (where both lows are positive, as ``good`` needs, the largest coefficient is the largest in size)
+            scale = g_uu.max(axis=(0, 1)) * g_vv.max(axis=(0, 1)) + top_uv * top_uv
             good = (low_uu > 0.0) & (low_vv > 0.0) & (low_uu * low_vv > top_uv * top_uv + 1e-12 * scale)
             open_ = np.flatnonzero(~good)
             if not len(open_):
@@ -563,16 +586,19 @@ class PatchClosest:
             if depth == self.DEPTH:
                 fail[root[open_]] = True
                 break
-            root = np.repeat(root[open_], 4)
-            grids = [self._quarter(g[open_], split) for g, split in zip(grids, self.splits)]
+            root = np.tile(root[open_], 4)
+            grids = [self._quarter(g[:, :, open_], split) for g, split in zip(grids, self.splits)]
         return ~fail
 
     @staticmethod
     def _quarter(g, split):
-        """Bernstein coefficients (P, i, j) → those of the four quarters (4P, i, j) (pair-major)."""
+        """Bernstein coefficients (i, j, P) → those of the four quarters (i, j, 4P), quarter k
+        of pair p at k·P + p."""
         su, sv = split
-        halves = np.matmul(su, g[:, None])                                       # (P, 2, i, j)
-        return np.matmul(halves[:, :, None], np.swapaxes(sv, 1, 2)).reshape(-1, g.shape[1], g.shape[2])
+        i, j, n = g.shape
+        halves = (su.reshape(2 * i, i) @ g.reshape(i, j * n)).reshape(2, 1, i, j, n)     # (s, ·, a, c, p)
+        quarters = np.matmul(sv[None, :, None], halves)                                  # (s, t, a, b, p)
+        return quarters.transpose(2, 3, 0, 1, 4).reshape(i, j, 4 * n)
 
     # ---- searches
     def _grouped(self, u, v):
@@ -594,7 +620,7 @@ class PatchClosest:
             u0, v0 = self._clamp(np.asarray(u0, dtype=np.float64), np.asarray(v0, dtype=np.float64))
         order = self._grouped(u0, v0)
         if order is not None:
-            qt, u0, v0 = qt[:, order], u0[order], v0[order]
+            qt, u0, v0 = np.take(qt, order, axis=1), u0[order], v0[order]      # (take: rows stay contiguous)
         u, v, e, f, conv = self.newton(qt, u0, v0)
         ok = self.certify(qt, u, v, f, conv)
         if order is None:

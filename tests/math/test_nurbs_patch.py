@@ -229,3 +229,35 @@ def test_coherent_rider_on_a_bicubic_surface_equals_the_global_search():
     sd = nb.surface_derivatives(cvs, ku, kv, du, dv, got[0], got[1], 1)
     np.testing.assert_allclose(got[4], sd[1, 0], atol=1e-6)
     np.testing.assert_allclose(got[5], sd[0, 1], atol=1e-6)
+
+
+@pytest.mark.parametrize("make", SURFACES)
+def test_no_minimum_cells_have_a_one_signed_gradient(make):
+    """Where the box test says a certificate cell holds no minimum of |S − q|² for any query in
+    a box, a component of the gradient keeps one sign at dense samples of the cell for queries
+    at the box's corners and inside it (from ``surface_derivatives``), and f falls toward a
+    side that is not a domain edge."""
+    cvs, ku, kv, du, dv = make()
+    rng = np.random.default_rng(8)
+    search = ncp.PatchClosest(cvs, ku, kv, du, dv)
+    pts = cvs.reshape(-1, 3)
+    centre = rng.uniform(pts.min(0) - 0.5, pts.max(0) + 0.5, (40, 3))
+    half = rng.uniform(0.0, 0.3, (40, 3))
+    lo, hi = centre - half, centre + half
+    n_cells = len(search.cert_iu)
+    none = search._no_minimum(np.ones((len(lo), n_cells), dtype=bool), lo, hi)
+    assert none.any() and not none.all()
+    (ulo, uhi), (vlo, vhi) = nb.knot_domain(ku, du), nb.knot_domain(kv, dv)
+    bu, bv = search.cert_bu, search.cert_bv
+    t = np.linspace(1e-9, 1.0 - 1e-9, 9)
+    corners = np.array(np.meshgrid([0, 1], [0, 1], [0, 1], indexing="ij")).reshape(3, -1).T
+    for b, c in zip(*np.nonzero(none)):
+        iu, iv = search.cert_iu[c], search.cert_iv[c]
+        gu, gv = np.meshgrid(bu[iu] + t * (bu[iu + 1] - bu[iu]), bv[iv] + t * (bv[iv + 1] - bv[iv]), indexing="ij")
+        sd = nb.surface_derivatives(cvs, ku, kv, du, dv, gu.ravel(), gv.ravel(), 1)
+        qs = np.concatenate([lo[b] + corners * (hi[b] - lo[b]), rng.uniform(lo[b], hi[b], (6, 3))])
+        r = sd[0, 0][None] - qs[:, None]                                         # (queries, samples, 3)
+        g_u, g_v = np.einsum("nd,qnd->qn", sd[1, 0], r), np.einsum("nd,qnd->qn", sd[0, 1], r)
+        falls = [np.all(g_u > 0) and bu[iu] > ulo, np.all(g_u < 0) and bu[iu + 1] < uhi,
+                 np.all(g_v > 0) and bv[iv] > vlo, np.all(g_v < 0) and bv[iv + 1] < vhi]
+        assert any(falls), (b, c)
