@@ -119,8 +119,6 @@ def unit_quaternions(problems: ProblemList, where: str, q: np.ndarray) -> np.nda
     return unit_rows(problems, where, q, "quaternions")
 
 
-#: Old name of :func:`autorig.math.quat_continuity_signs`, kept for tests/gltf until they import it from math.
-continuity_signs = quat_continuity_signs
 
 
 # --------------------------------------------------------------------------- skeleton

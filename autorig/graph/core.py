@@ -176,17 +176,9 @@ def _to_user(ref: PlugRef, value: Any) -> Any:
 
 
 def _own_copy(a: np.ndarray) -> np.ndarray:
-    """A copy of ``a`` in memory of its own, laid out with ``a``'s strides: evaluation then computes on
-    it exactly what it computed on ``a`` (numpy's einsum, in ``autorig.math.transform_points`` for
-    one, rounds a strided operand such as a matrix column ``m[:3, 3]`` differently from a contiguous one)."""
-    if a.size == 0:
-        return a.copy()
-    reach = [(n - 1) * step for n, step in zip(a.shape, a.strides)]  # bytes from the first element, per axis
-    low = sum(r for r in reach if r < 0)
-    span = sum(r for r in reach if r > 0) - low + a.itemsize
-    out = np.ndarray(a.shape, a.dtype, buffer=np.empty(span, dtype=np.uint8), offset=-low, strides=a.strides)
-    out[...] = a
-    return out
+    """A C-contiguous copy of ``a`` in memory of its own: as small as its data (a column view of a
+    large table would otherwise keep the whole table's span alive)."""
+    return np.array(a, order="C")
 
 
 class Graph:

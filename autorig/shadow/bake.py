@@ -783,7 +783,7 @@ class _KeptKeys:
         store.clear()
         constant = track_deviations(values, per_joint, rotation) <= CONSTANT_EPS
         ends = np.cumsum(per_joint).tolist()
-        return [Track(frames[a:a + 1], values[a:a + 1]) if still else Track(frames[a:b], values[a:b])
+        return [Track(frames[a:min(a + 1, b)], values[a:min(a + 1, b)]) if still else Track(frames[a:b], values[a:b])
                 for a, b, still in zip([0] + ends[:-1], ends, constant.tolist())]
 
     def add_morph(self, frames: np.ndarray, weights: np.ndarray, tolerance: float) -> None:

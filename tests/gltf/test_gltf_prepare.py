@@ -8,7 +8,6 @@ import pytest
 from autorig.errors import ProblemList
 from autorig.gltf import GltfError, Track
 from autorig.gltf.prepare import (
-    continuity_signs,
     merge_duplicate_influences,
     normalize_float_weights,
     prepare_skin_weights,
@@ -17,6 +16,7 @@ from autorig.gltf.prepare import (
     sort_influences,
     topological_order,
 )
+from autorig.math import quat_continuity_signs
 
 
 def test_quantize_quarter_weights_gives_64_64_64_63():
@@ -110,7 +110,7 @@ def test_continuity_signs_make_every_step_non_negative():
     rng = np.random.default_rng(5)
     q = rng.normal(size=(50, 4))
     q /= np.linalg.norm(q, axis=1, keepdims=True)
-    out = q * continuity_signs(q)[:, None]
+    out = q * quat_continuity_signs(q)[:, None]
     assert np.all(np.sum(out[1:] * out[:-1], axis=1) >= 0)
     assert np.allclose(np.abs(out), np.abs(q))  # only signs change
     assert np.array_equal(out[0], q[0])

@@ -46,20 +46,26 @@ def test_values_the_graph_converts_are_stored_as_converted():
     np.testing.assert_array_equal(g.get_attr("b.blender"), [0.0, 0.5, 1.0])
 
 
-def test_the_copy_keeps_the_callers_memory_layout():
-    """The stored copy has the strides of what the caller passed (a matrix column, a reversed or a
-    broadcast view), in memory of its own: evaluation rounds on it as on the caller's array (einsum in
-    transform_points rounds a strided point differently from a contiguous one)."""
+def test_the_copy_is_compact_and_results_do_not_depend_on_the_callers_layout():
+    """The stored copy is C-contiguous and only as large as its data (a column of a large table does
+    not keep the table alive), so a value gives the same results however the caller laid it out."""
     from autorig.graph.core import _own_copy
-    from autorig.math import transform_points
 
     rng = np.random.default_rng(3)
     m = rng.normal(size=(4, 4))
     for view in (m[:3, 3], m[::-1, 1:], m.T, np.broadcast_to(m[0], (5, 4))):
         copy = _own_copy(view)
-        assert copy.strides == view.strides and copy.shape == view.shape
+        assert copy.flags.c_contiguous and copy.flags.owndata and copy.nbytes == view.size * view.itemsize
         assert not np.shares_memory(copy, m)
         np.testing.assert_array_equal(copy, view)
-    frames = rng.normal(size=(500, 4, 4))
-    column = m[:3, 3]
-    np.testing.assert_array_equal(transform_points(frames, _own_copy(column)), transform_points(frames, column))
+    table = rng.normal(size=(1000, 40))
+    assert _own_copy(table[:, 5:8]).nbytes == 1000 * 3 * 8
+
+    def world(translate):
+        g = Graph()
+        g.create_node("transform", "t")
+        g.set_attr("t.translate", translate)
+        g.set_attr("t.rotate", (10.0, 20.0, 30.0))
+        return g.get_attr("t.worldMatrix")
+
+    np.testing.assert_array_equal(world(m[:3, 3]), world(np.ascontiguousarray(m[:3, 3])))

@@ -27,3 +27,14 @@ def test_merge_places_runs_of_any_length_including_none():
         values = np.concatenate([p[1] for p in pieces[j]])
         np.testing.assert_array_equal(track.frames, frames)
         np.testing.assert_array_equal(track.values, values)
+
+
+def test_a_joint_without_keys_gets_an_empty_track_not_its_neighbours_key():
+    # counts (2, 0, 1): joint 1 has no key at all; a constant track's "first key" must not be
+    # joint 2's
+    frames = np.array([0.0, 5.0, 7.0])
+    values = np.array([[0.0, 0.0, 0.0, 1.0], [0.0, 0.0, 0.0, 1.0], [0.0, 0.0, 1.0, 0.0]])
+    merged = bake._KeptKeys.merge([KeptTracks(frames, values, np.array([2, 0, 1]))], rotation=True)
+    assert [len(t.frames) for t in merged] == [1, 0, 1]          # joint 0 is constant: one key
+    np.testing.assert_array_equal(merged[2].frames, [7.0])
+    np.testing.assert_array_equal(merged[2].values, [[0.0, 0.0, 1.0, 0.0]])
