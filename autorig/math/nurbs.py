@@ -1745,6 +1745,22 @@ def _elevation(p: int, q: int) -> np.ndarray:
                       for j in range(p + 1)] for i in range(q + 1)])
 
 
+@lru_cache(maxsize=64)
+def _bezier_pieces(p: int, split: int) -> np.ndarray:
+    """(split, p+1, p+1) T with T[k] @ B the Bézier points of piece k (t in [k/split,
+    (k+1)/split]) of the degree-p Bézier curve with points B: point i of the piece on [a, b]
+    is the blossom f(a^(p−i), b^i), de Casteljau's steps at a (p − i times), then at b."""
+    out = np.empty((split, p + 1, p + 1))
+    for k in range(split):
+        a, b = k / split, (k + 1) / split
+        for i in range(p + 1):
+            pts = np.eye(p + 1)
+            for t in [a] * (p - i) + [b] * i:
+                pts = (1.0 - t) * pts[:-1] + t * pts[1:]
+            out[k, i] = pts[0]
+    return out
+
+
 def _cell_pieces(degree: int, samples_per_span: int) -> int:
     """Cells per span for the closest-point bounds: a linear span is flat along itself."""
     return 1 if degree == 1 else max(1, int(samples_per_span))
@@ -1793,6 +1809,7 @@ class _SurfaceQueries:
         self.bv = _sample_params(knots_v, degree_v, self.pieces_v)
         (self.ulo, self.uhi), (self.vlo, self.vhi) = (self.ku.lo, self.ku.hi), (self.kv.lo, self.kv.hi)
         self._boxes = None
+        self._piece_nets = None         # Bézier nets of the cells' pieces (see _doubtful_pieces)
         self.grid_partials = None       # a constant polynomial surface's sample partials (see grid)
         self._columns = self._poly_columns = None    # gather layouts, made on first use
         # Squared distance below which a result is the query itself up to roundoff: the
@@ -2505,7 +2522,9 @@ class _SurfaceQueries:
         point (:meth:`doubtful_cells`: its bounds come nearer than the result and it may hold
         a minimum at all), Newton again from that cell's nearest sample, keeping the closest
         result; last, a solve kept inside each of the (at most two) most doubtful cells left,
-        the result's own cells included when f is not provably convex there.
+        the result's own cells included when f is not provably convex there, and (a constant
+        polynomial surface) inside the nearest pieces of every cell still in doubt
+        (:meth:`_doubtful_pieces`): a cell can hold several basins of f.
         """
         gu, gv, d2 = self.grid(idx)
         best = np.argmin(d2, axis=-1)
@@ -2546,31 +2565,96 @@ class _SurfaceQueries:
         member = ((gu[None, :] >= self.bu[:-1, None, None]) & (gu[None, :] <= self.bu[1:, None, None])
                   & (gv[None, :] >= self.bv[None, :-1, None]) & (gv[None, :] <= self.bv[None, 1:, None]))
         member = member.reshape(nu * nv, -1)                                    # (C, K) sample in cell
+        # A constant polynomial surface's in-cell pass ends with solves inside pieces of every
+        # cell still in doubt (visited or not; see _doubtful_pieces), in its last round's solve.
+        pieces = self.w is None and self.cv.ndim == 3
         for inside, rounds in ((False, nu * nv), (True, 2)):
             # restarts from samples of the result's own cells would only find it again; the
             # in-cell pass looks into them too when they are in doubt
             visited = own & ~candidates if inside else own.copy()
-            for _ in range(rounds):
+            for k in range(rounds):
                 dist = np.sqrt(dist2)
-                doubt = candidates & (lb < (dist - 1e-10 * (1.0 + dist))[:, None]) & ~visited
+                below = candidates & (lb < (dist - 1e-10 * (1.0 + dist))[:, None])
+                doubt = below & ~visited
                 rows = np.flatnonzero(doubt.any(axis=1))
-                if not len(rows):
+                last = inside and pieces and (k == rounds - 1 or not len(rows))
+                if not len(rows) and not last:
                     break
                 cells = np.argmin(np.where(doubt[rows], lb[rows], np.inf), axis=1)
                 visited[rows, cells] = True
                 pu, pv = np.divmod(cells, nv)
                 cell = (self.bu[pu], self.bu[pu + 1], self.bv[pv], self.bv[pv + 1])
+                if last:
+                    # a result on an interior crease gets its own cells' pieces too
+                    crease_u, crease_v = self._creases()
+                    kink = (np.isin(u, self.bu[1:-1][crease_u[1:-1]])
+                            | np.isin(v, self.bv[1:-1][crease_v[1:-1]]))
+                    p_rows, p_cells = np.nonzero(below | (self.own_patches(u, v) & kink[:, None]))
+                    at, rect = self._doubtful_pieces(idx, p_rows, p_cells, u, v, pos, dist2, kink)
+                    rows = np.concatenate([rows, at])
+                    cell = tuple(np.concatenate([a, b]) for a, b in zip(cell, rect))
+                    if not len(rows):
+                        break
                 if inside:
                     cu, cv_, cpos, cd2, _, cpart = self.newton(idx[rows], 0.5 * (cell[0] + cell[1]),
                                                                0.5 * (cell[2] + cell[3]), cell=cell)
                 else:
                     start = np.argmin(np.where(member[cells], d2[rows], np.inf), axis=1)
                     cu, cv_, cpos, cd2, _, cpart = self.newton(idx[rows], gu[start], gv[start])
+                if last:        # each query's best solve
+                    order = np.lexsort((cd2, rows))
+                    order = order[np.r_[True, rows[order][1:] != rows[order][:-1]]]
+                    rows, cu, cv_, cpos, cd2, cpart = (rows[order], cu[order], cv_[order], cpos[order], cd2[order],
+                                                       cpart[:, order])
                 better = cd2 < dist2[rows]
                 take = rows[better]
                 u[take], v[take], pos[take], dist2[take] = cu[better], cv_[better], cpos[better], cd2[better]
                 partials[:, take] = cpart[:, better]
+                if last:
+                    break
         return u, v, pos, dist2, partials
+
+    def _doubtful_pieces(self, idx, rows, cells, u, v, pos, dist2, kink, split=4, keep=4):
+        """Pieces to solve in for (query row, cell) pairs ``rows``, ``cells`` of a constant
+        polynomial surface: (rows (m,), (u_lo, u_hi, v_lo, v_hi) each (m,)).
+
+        Each cell splits into split × split pieces (the Bézier sub-nets of its net, computed
+        once); a piece is bounded by its box and by the half-space along the residual q − pos
+        (as :meth:`lower_bounds`), and kept where the bound comes nearer than the result
+        (u, v, pos, dist² per row), except the piece holding the result (Newton there would
+        only find it again) unless the result lies on a crease (``kink`` (n,) bool): at most
+        ``keep`` per query, nearest bound first."""
+        pu, pv = self.degree_u, self.degree_v
+        nets = self._boxes[3]                                                    # (C, Q, d)
+        n_cells, n_pts, d = nets.shape
+        k2 = split * split
+        if self._piece_nets is None:
+            tu, tv = _bezier_pieces(pu, split), _bezier_pieces(pv, split)
+            sub = np.einsum("kai,cijd,lbj->cklabd", tu, nets.reshape(n_cells, pu + 1, pv + 1, d), tv)
+            self._piece_nets = sub.reshape(n_cells, k2, n_pts, d)
+        sub = self._piece_nets[cells].reshape(-1, n_pts, d)                     # (m·k2, Q, d)
+        rows_k, cells_k = np.repeat(rows, k2), np.repeat(cells, k2)
+        q = self.q[idx[rows_k]]
+        gap = np.maximum(np.maximum(sub.min(axis=1) - q, q - sub.max(axis=1)), 0.0)
+        bound = np.sqrt(np.einsum("md,md->m", gap, gap))
+        r = q - pos[rows_k]
+        axis = r / np.maximum(np.sqrt(np.einsum("md,md->m", r, r)), 1e-300)[:, None]
+        bound = np.maximum(bound, np.einsum("md,md->m", axis, q) - np.einsum("mqd,md->mq", sub, axis).max(axis=1))
+        # the pieces' rectangles: fractions of their cells (exact at the cells' sides)
+        frac = np.arange(split + 1) / split
+        ju, jv = np.divmod(np.tile(np.arange(k2), len(rows)), split)
+        cu, cv_ = np.divmod(cells_k, len(self.bv) - 1)
+        side = lambda b, c, f: (1.0 - f) * b[c] + f * b[c + 1]  # noqa: E731
+        rect = (side(self.bu, cu, frac[ju]), side(self.bu, cu, frac[ju + 1]),
+                side(self.bv, cv_, frac[jv]), side(self.bv, cv_, frac[jv + 1]))
+        ur, vr = u[rows_k], v[rows_k]
+        holds = (ur >= rect[0]) & (ur <= rect[1]) & (vr >= rect[2]) & (vr <= rect[3])
+        dist = np.sqrt(dist2[rows_k])
+        order = np.flatnonzero((bound < dist - 1e-10 * (1.0 + dist)) & (kink[rows_k] | ~holds))
+        order = order[np.lexsort((bound[order], rows_k[order]))]
+        ranked = rows_k[order]
+        order = order[np.arange(len(order)) - np.searchsorted(ranked, ranked) < keep]
+        return rows_k[order], tuple(x[order] for x in rect)
 
     def warm_search(self, u0, v0):
         """Newton from a guess for every query; the full search only where the guess's result

@@ -4,10 +4,14 @@ linear direction) and warm starts on animated surfaces. References are independe
 brute force (``_brute_frame``), closed-form distances to flat pieces, and zero for queries
 made on the surface."""
 
+from math import comb
+
 import numpy as np
+import pytest
 
 from autorig.math import nurbs as nb
 
+from tests.math.surface_search_misses import MISSES
 from tests.math.test_nurbs_ruled import _collapsed
 from tests.math.test_nurbs_ruled_frames import _animated, _brute_frame, _queries
 
@@ -134,3 +138,33 @@ def test_on_surface_tolerance_is_the_scaled_roundoff_and_needs_no_guard():
         assert ours == (1e-11 * float(np.abs(cv).max(initial=0.0) + 1e-300)) ** 2
         assert ours == (1e-11 * max(float(cv.max(initial=0.0)), -float(cv.min(initial=0.0))) + 1e-300) ** 2
         assert ours == nb.on_surface_tolerance2(-cv)
+
+
+@pytest.mark.parametrize("kind, cvs, ku, kv, du, dv, q", MISSES, ids=[m[0] for m in MISSES])
+def test_full_search_solves_inside_pieces_of_cells_in_doubt(kind, cvs, ku, kv, du, dv, q):
+    """Degenerate surfaces (a pole cap, a fold, lenses whose rows meet, a bilinear patch with a
+    collapsed corner, a folded bicubic) where a cell holds several basins of ½|S − q|²: one
+    Newton start per cell (its nearest sample, or its centre) landed in the wrong one (e.g. the
+    pole cap: 9e-3 for an on-surface query, a lens 0.127 instead of 0.079), or Newton stopped
+    on a crease with the other parameter unconverged. No farther than dense brute force."""
+    dist = np.sqrt(_search(cvs, q[None], ku, kv, du, dv).full_search(np.arange(1))[3])
+    ref = _brute_frame(cvs, ku, kv, du, dv, q[None])
+    assert dist[0] <= ref[0] + 1e-9 * (1.0 + ref[0])
+
+
+def test_bezier_pieces_trace_the_same_curve():
+    """Piece k of ``split`` (its Bézier points T[k] @ B) at t is the whole curve at (k + t)/split,
+    by the Bernstein sum (degrees 1 to 4)."""
+    def bezier(points, t):
+        p = len(points) - 1
+        return sum(comb(p, i) * t ** i * (1 - t) ** (p - i) * points[i] for i in range(p + 1))
+
+    rng = np.random.default_rng(3)
+    t = np.linspace(0.0, 1.0, 7)[:, None]
+    for p in range(1, 5):
+        points = rng.normal(size=(p + 1, 3))
+        for split in (2, 4):
+            pieces = nb._bezier_pieces(p, split)
+            for k in range(split):
+                np.testing.assert_allclose(bezier(pieces[k] @ points, t), bezier(points, (k + t) / split),
+                                           atol=1e-13)
