@@ -661,3 +661,77 @@ def test_framed_chain_matches_a_dense_first_crossing_search(case):
     np.testing.assert_allclose(np.linalg.norm(np.diff(P, axis=1), axis=-1), per_frame, atol=1e-9, rtol=0)
     for f in range(F):
         np.testing.assert_allclose(P[f], _first_crossing_chain(cvs[f], 3, per_frame[f]), atol=1e-8)
+
+
+def test_framed_chain_takes_the_first_of_two_crossings_within_a_span():
+    # review case: from joint 5 the chord reaches the bone length going up at u ≈ 3.392 and again
+    # at u ≈ 3.831 within one span; Newton from the series start converged to the later one (and
+    # an earlier version to u ≈ 3.571). Frame 273 of 400 random frames, CV noise 0.8, seed 7,
+    # with its neighbours batched alongside; checked against the independent dense walk
+    rng = np.random.default_rng(7)
+    base = np.stack([np.linspace(0, 7, 8), np.zeros(8), np.zeros(8)], -1)
+    cvs = (base + rng.normal(size=(400, 8, 3)) * 0.8)[270:277]
+    P = _framed_chain(cvs, 3, [1.0] * 6)
+    for f in range(len(cvs)):
+        np.testing.assert_allclose(P[f], _first_crossing_chain(cvs[f], 3, np.ones(6), samples=20000), atol=1e-8)
+
+
+def test_bernstein_proof_of_a_short_chord_never_proves_a_crossing_away():
+    from autorig.graph.nodes.ik_spline import _short_before
+
+    rng = np.random.default_rng(3)
+    n = 4000
+    E = [rng.normal(size=n) * 0.1] + [rng.normal(size=n) for _ in range(6)]
+    x = rng.uniform(0.0, 1.5, n)
+    s = np.linspace(0.0, 1.0, 4001)[:, None] * x
+    Q = sum(e * s ** k for k, e in enumerate(E))                               # brute force on a grid
+    closed = _short_before(E, 1.0, x, closed=True)
+    assert not (closed & ~(Q < 1.0).all(axis=0)).any()
+    assert closed.sum() > 0.5 * (Q < 1.0).all(axis=0).sum()                  # and it proves most
+    opened = _short_before(E, 1.0, x)
+    assert not (opened & ~(Q[:-1] < 1.0).all(axis=0) & (Q[-1] <= 1.0)).any()
+    assert not (opened & ~closed & (Q[-1] < 1.0)).any()
+
+
+@pytest.mark.parametrize("zero_at", [3, 6])
+def test_spline_zero_length_rest_bone_on_an_animated_curve(zero_at):
+    # a zero rest bone (its joint on the previous one) on an animated curve crashed the framed
+    # solve; it now matches the general batched path (forced by animated rest data)
+    rng = np.random.default_rng(1)
+    F, n = 6, 7
+    cvs = np.stack([np.linspace(0, 7, 8), np.zeros(8), np.zeros(8)], -1) + rng.normal(size=(F, 8, 3)) * 0.3
+    cvs[:, 0] = 0.0
+
+    def solve(animated_rest):
+        g = Graph()
+        g.create_node("ikHandle", "k")
+        g.set_attr("k.solver", "ikSplineSolver")
+        for i in range(n):
+            t = (0.0, 0.0, 0.0) if i in (0, zero_at) else (1.0, 0.0, 0.0)
+            g.set_attr(f"k.joint[{i}].jointTranslate", np.tile(t, (F, 1)) if animated_rest else t)
+        g.set_attr("k.inCurve", NurbsCurveData.uniform(cvs, 3))
+        plugs = [f"k.outRotate[{i}]" for i in range(n - 1)]
+        out = g.evaluate(plugs)
+        return np.stack([np.broadcast_to(np.asarray(out[p]), (F, 3)) for p in plugs], 1)
+
+    fast, general = solve(False), solve(True)
+    assert np.isfinite(fast).all()
+    np.testing.assert_allclose(fast, general, atol=1e-6)     # degrees
+
+
+@pytest.mark.parametrize("closed", [False, True])
+def test_cubic_hull_proof_of_a_short_chord_never_proves_a_crossing_away(closed):
+    from autorig.graph.nodes.ik_spline import _short_before_cubic, _square_coefficients
+
+    rng = np.random.default_rng(4)
+    n = 4000
+    b = [None] + [rng.normal(size=(3, n)) * (0.6 if m > 1 else 1.0) for m in (1, 2, 3)]
+    E = _square_coefficients(b)
+    x = rng.uniform(0.0, 1.5, n)
+    s = np.linspace(0.0, 1.0, 4001)[:, None] * x
+    c = sum(b[m][:, None, :] * s ** m for m in (1, 2, 3))                      # (3, S, n), the chord itself
+    d2 = np.einsum("ijk,ijk->jk", c, c)
+    proved = _short_before_cubic(b, E, 1.0, x, closed)
+    truth = (d2 < 1.0).all(axis=0) if closed else (d2[:-1] < 1.0).all(axis=0) | (d2[-1] > 1.0)
+    assert not (proved & ~truth).any()
+    assert proved.sum() > 0.3 * truth.sum()

@@ -60,6 +60,8 @@ __all__ = ["PowerBasisCurve", "component_grid", "chord_parameters", "spline_join
            "interpolate_up_by_angle"]
 
 _EPS = 1e-12
+_X_AXIS = np.array([1.0, 0.0, 0.0])
+_GENERAL_SAMPLES = 32          # grid samples per span of the general solve for the frames the fast one leaves
 _SQRT2 = float(np.sqrt(2.0))
 
 
@@ -694,6 +696,82 @@ def _value(E, x):
     return v
 
 
+def _rows(L, k):
+    """``L[k]`` for a per-frame ``L (n,)``; a scalar ``L`` as it is."""
+    return L[k] if np.ndim(L) else L
+
+
+def _chord_tol(L, tol):
+    """Newton's closeness on the chord for bone lengths ``L`` (see :func:`_newton_chord`)."""
+    return 1e4 * tol * np.maximum(L, 1.0)
+
+
+def _unit_clip(x):
+    """``x`` clipped to ``[0, 1]`` (np.clip's wrapper costs more than the work)."""
+    return np.minimum(np.maximum(x, 0.0), 1.0)
+
+
+@functools.lru_cache(maxsize=None)
+def _bernstein_matrix(n: int) -> np.ndarray:
+    """``(n+1, n+1)``: Bernstein coefficients on ``[0, 1]`` of a degree-``n`` polynomial from its
+    power coefficients, ``b_i = Σ_{k≤i} C(i, k)/C(n, k) a_k``."""
+    from math import comb
+
+    return np.array([[comb(i, k) / comb(n, k) if k <= i else 0.0 for k in range(n + 1)] for i in range(n + 1)])
+
+
+def _short_before(E, L, x, closed: bool = False):
+    """Whether ``|chord(δ)|² = Σ E_n δⁿ`` stays below ``L²`` for every ``δ`` in ``[0, x)``
+    (``closed``: in ``[0, x]``), proven frame by frame (``(n,)`` bool): the Bernstein
+    coefficients of ``Σ E_n xⁿ sⁿ`` on ``s ∈ [0, 1]`` bound it, so all of them below ``L²``
+    (but the last, its value at ``x``, ~L² at a root, unless ``closed``) leave no crossing
+    there. False where that does not prove it (or ``x`` is not finite)."""
+    n = len(E) - 1
+    while E[n] is None:
+        n -= 1
+    ks = [k for k in range(1, n + 1) if E[k] is not None]
+    A = np.empty((len(ks), len(x)))
+    xk = x
+    for k in range(1, n + 1):
+        if k > 1:
+            xk = xk * x
+        if E[k] is not None:
+            np.multiply(E[k], xk, out=A[ks.index(k)])
+    # column 0 (E_0's) of the conversion is all ones; rows before the first nonzero E_k are E_0
+    stop = n + 1 if closed else n
+    first = 0 if E[0] is not None else min(ks[0], stop - 1)
+    B = _bernstein_matrix(n)[first:stop, ks] @ A
+    top = B.max(axis=0)
+    if E[0] is not None:
+        top += E[0]
+        return top < L * L
+    L2 = L * L
+    return (top < L2) & (L2 > 0.0) if np.ndim(L2) or L2 <= 0.0 else top < L2
+
+
+def _short_before_cubic(b, E, L, x, closed: bool = False):
+    """:func:`_short_before` for the chord ``Σ_{m≥1} b_m δᵐ`` of a cubic from a joint
+    (``b`` its Taylor coefficients there, ``E`` the chord²'s), cheaper: the chord's Bézier
+    points on ``[0, x]`` are ``0``, ``b₁x/3``, ``(2b₁x + b₂x²)/3`` and ``c(x)``, and a ball
+    holding the first three strictly (the last, at a root, on its sphere) holds ``c`` on
+    ``[0, x)``: ``E₂x² < 9L²`` and ``4E₂x² + 2E₃x³ + |b₂|²x⁴ < 9L²`` (``closed``: and
+    ``|c(x)| < L``, on ``[0, x]``)."""
+    L9 = 9.0 * (L * L)
+    x2 = x * x
+    v = np.einsum("ij,ij->j", b[2], b[2])
+    v *= x
+    v += E[3]
+    v += E[3]
+    v *= x
+    q = E[2] * x2
+    v += 4.0 * q
+    v *= x2
+    ok = (v < L9) & (q < L9) & (L9 > 0.0)
+    if closed:
+        ok &= _value(E, x) < L * L
+    return ok
+
+
 def _newton_chord(E, L, tol_f, x, iterations: int, x_max=None, full_steps: int = 2):
     """Newton on ``|chord(x)| = L`` with ``|chord(x)|² = Σ E_n xⁿ`` (``E_n (n,)``, None for
     zero; ``L``, ``tol_f`` scalars or ``(n,)``), from ``x (n,)``: ``full_steps`` steps on every
@@ -725,7 +803,7 @@ def _newton_chord(E, L, tol_f, x, iterations: int, x_max=None, full_steps: int =
             beyond = go_on & (x > x_max) if x_max is not None else None
             if beyond is not None and beyond.any():
                 j = np.nonzero(beyond)[0]
-                Lj = L[j] if np.ndim(L) else L
+                Lj = _rows(L, j)
                 go_on[j[_value([None if e is None else e[j] for e in E], x_max[j]) < Lj * Lj]] = False
             k = np.nonzero(go_on)[0]
             if idx is None:
@@ -738,8 +816,8 @@ def _newton_chord(E, L, tol_f, x, iterations: int, x_max=None, full_steps: int =
                 idx = idx[k]
             x = x[k]
             E = [None if e is None else e[k] for e in E]
-            L = L[k] if np.ndim(L) else L
-            tol_f = tol_f[k] if np.ndim(tol_f) else tol_f
+            L = _rows(L, k)
+            tol_f = _rows(tol_f, k)
             if x_max is not None:
                 x_max = x_max[k]
             if not len(k):
@@ -762,9 +840,12 @@ def _chord_chain(curve: PowerBasisCurve, u0, lengths, tol: float = 1e-9, iterati
     joint lies in a later span if the chord at the span's end is still short: those frames
     go on from the next span's start, whose chord ``|C(τ) − P|`` is again a polynomial, the
     continuation's root giving the start (and past the last span, the straight extension).
-    Frames that do not converge, land before the previous joint, or have the chord reach
-    the bone length before the span's end with the root after it, are re-solved by
-    :func:`chord_parameters`, whose grid walk finds the first crossing.
+    A root is kept only where :func:`_short_before` proves the chord short up to it (and a
+    frame goes on to the next span only where it proves the chord short to the span's end).
+    Frames that do not converge, land before the previous joint, have the chord reach the
+    bone length before the span's end with the root after it, or fail that proof, are
+    re-solved by :func:`chord_parameters`, whose grid walk (``_GENERAL_SAMPLES`` per span)
+    finds the first crossing.
     """
     F = curve.frames
     u = np.broadcast_to(_f(u0), (F,)).astype(np.float64)
@@ -781,8 +862,10 @@ def _chord_chain(curve: PowerBasisCurve, u0, lengths, tol: float = 1e-9, iterati
             s_prev, t_prev = walk.s.copy(), walk.t.copy()
             wrong = _advance(walk, b, L, tol, iterations)
             if len(wrong):                              # the general solve, on those frames alone
-                fu, _ = chord_parameters(curve.select_frames(wrong), walk.parameter(s_prev[wrong], t_prev[wrong]),
-                                         np.take(P, wrong, axis=1).T, L[wrong] if L.ndim else L)
+                sub = curve.select_frames(wrong)        # (its grid walk finer: a fold within a span)
+                fu, _ = chord_parameters(sub, walk.parameter(s_prev[wrong], t_prev[wrong]),
+                                         np.take(P, wrong, axis=1).T, _rows(L, wrong),
+                                         component_grid(sub, _GENERAL_SAMPLES))
                 walk.place(wrong, fu)
             b = _taylor(walk.coef, walk.t)
             points.append(b[0])
@@ -794,7 +877,7 @@ def _advance(walk: _SpanWalk, b, L, tol, iterations):
     next at chord ``L`` (see :func:`_chord_chain`). Returns the frames left for the general
     solve (an index array)."""
     E = _square_coefficients([None] + b[1:])
-    tol_f = 1e4 * tol * np.maximum(L, 1.0)
+    tol_f = _chord_tol(L, tol)
     d0 = _series_root(E, L)
     x_end = 1.0 - walk.t                            # to the span's end (none on the straight extension)
     beyond = walk.s == walk.S
@@ -803,19 +886,24 @@ def _advance(walk: _SpanWalk, b, L, tol, iterations):
     x, done = _newton_chord(E, L, tol_f, d0, iterations, x_end)
     past = x > x_end
     walk.t += x                                     # the frames not ok are placed below
-    ok = done & ~past & ((x > 0.0) | (L <= 0.0))
+    found = done & ~past & ((x > 0.0) | (L <= 0.0))
+    first = _short_before_cubic(b, E, L, x) if len(b) == 4 else _short_before(E, L, x)
+    ok = found & first                                # and no crossing before it: the first one
     if ok.all():
         return np.zeros(0, dtype=np.intp)
-    # the others: the joint lies past the span if the chord at its end is still short; a
-    # root found past the end with a long chord there missed the first crossing
+    # the others: the joint lies past the span if the chord stays short up to its end (a
+    # root found in the span that is not proven the first, or one found past the end with
+    # the chord reaching the length within the span: left for the general solve)
     idx = np.nonzero(~ok)[0]
-    Li = L[idx] if np.ndim(L) else L
-    short = _value([None if e is None else e[idx] for e in E], x_end[idx]) < Li * Li
+    Li = _rows(L, idx)
+    Ei = [None if e is None else e[idx] for e in E]
+    short = ~found[idx] & (_short_before_cubic([None, None, np.take(b[2], idx, axis=1)], Ei, Li, x_end[idx], True)
+                           if len(b) == 4 else _short_before(Ei, Li, x_end[idx], closed=True))
     failed = [idx[~short]]
     k = np.nonzero(short)[0]
     idx = idx[k]
     if len(idx):
-        failed.append(_cross_spans(walk, np.take(b[0], idx, axis=1), idx, Li[k] if np.ndim(Li) else Li,
+        failed.append(_cross_spans(walk, np.take(b[0], idx, axis=1), idx, _rows(Li, k),
                                    (x - x_end)[idx], tol, iterations))
     return np.concatenate(failed)
 
@@ -873,18 +961,19 @@ def _cross_spans(walk: _SpanWalk, P, idx, L, over, tol, iterations):
         if line.all():
             x, done = _line_root(E, L)
         elif not line.any():
-            x, done = _newton_chord(E, L, 1e4 * tol * np.maximum(L, 1.0), np.minimum(np.maximum(over, 0.0), 1.0),
-                                    iterations, np.ones(len(idx)))
+            x, done = _newton_chord(E, L, _chord_tol(L, tol), _unit_clip(over), iterations, np.ones(len(idx)))
         else:                                       # the line's root on its frames, Newton on the others
             x, done = np.empty(len(idx)), np.empty(len(idx), dtype=bool)
             k = np.nonzero(line)[0]
-            x[k], done[k] = _line_root([e[k] for e in E[:3]], L[k] if np.ndim(L) else L)
+            x[k], done[k] = _line_root([e[k] for e in E[:3]], _rows(L, k))
             k = np.nonzero(~line)[0]
-            Lk = L[k] if np.ndim(L) else L
-            x[k], done[k] = _newton_chord([e[k] for e in E], Lk, 1e4 * tol * np.maximum(Lk, 1.0),
-                                          np.minimum(np.maximum(over[k], 0.0), 1.0), iterations, np.ones(len(k)))
+            Lk = _rows(L, k)
+            x[k], done[k] = _newton_chord([e[k] for e in E], Lk, _chord_tol(Lk, tol), _unit_clip(over[k]),
+                                          iterations, np.ones(len(k)))
         past = (x > 1.0) & ~line
         ok = done & ~past & (x >= 0.0)
+        if not line.all():                          # the first crossing in the span (a line's is)
+            ok &= line | _short_before(E, L, x)
         if ok.all():
             walk.settle(idx, s, x, coef)
         else:
@@ -894,12 +983,11 @@ def _cross_spans(walk: _SpanWalk, P, idx, L, over, tol, iterations):
         if not past.any():
             break
         k = np.nonzero(past)[0]
-        Lk = L[k] if np.ndim(L) else L
-        short = _value([None if e is None else e[k] for e in E], np.ones(len(k))) < Lk * Lk
+        short = _short_before([None if e is None else e[k] for e in E], _rows(L, k), np.ones(len(k)), closed=True)
         failed.append(idx[k[~short]])
         k = k[short]
         idx, s, P, over = idx[k], s[k], np.take(P, k, axis=1), x[k] - 1.0
-        L = L[k] if np.ndim(L) else L
+        L = _rows(L, k)
     return np.concatenate(failed) if failed else np.zeros(0, dtype=np.intp)
 
 
@@ -1038,7 +1126,7 @@ def _qbetween(a, b):
     n = np.sqrt(np.maximum(2.0 * cw, 0.0))    # |a × b|² + (1 + a·b)² = 2(1 + a·b) for unit a, b
     if np.all(n > 1e-9):
         inv = 1.0 / n
-        out = np.empty((4,) + np.shape(inv))
+        out = np.empty((4,) + np.broadcast_shapes(*(np.shape(c) for c in (*a, *b))))
         for row, c in zip(out, (cx, cy, cz, cw)):
             np.multiply(c, inv, out=row)
         return out
@@ -1256,7 +1344,8 @@ class _SplineReference:
                                    for k in range(1, chain.count - 1)]
         self.r = [tuple(float(c) for c in q) for q in steps]                 # rest step of joint k
         self._up_frames = {}
-        self.w = [tuple(float(c) for c in quat_rotate(q, lb)) for q, lb in zip(steps, self.local_bones)]
+        axes = np.where(np.any(self.local_bones != 0.0, axis=-1, keepdims=True), self.local_bones, _X_AXIS)
+        self.w = [tuple(float(c) for c in quat_rotate(q, lb)) for q, lb in zip(steps, axes)]   # zero bones: X
         rest_len = chain.lengths()
         cum = np.concatenate([[0.0], np.cumsum(rest_len)])
         total = cum[-1]
