@@ -775,13 +775,30 @@ def solve_ruled(cv, q, knots_u, knots_v, degree_u: int, degree_v: int, direction
     s_t = s_t / search.tspan
     u, v = (lin, w) if direction == 0 else (w, lin)
     part = np.stack([s_t, s_w]) if direction == 0 else np.stack([s_w, s_t])
-    open_rows = np.flatnonzero(~certified)
-    if len(open_rows):
-        general = _SurfaceQueries(cv, None, q[open_rows], knots_u, knots_v, degree_u, degree_v, False, False,
-                                  samples_per_span, iterations)
-        gu, gv, gpos, gf, gpart = general.full_search(np.arange(len(open_rows)))
-        better = gf < f[open_rows]
-        take = open_rows[better]
-        u[take], v[take], pos[take], f[take] = gu[better], gv[better], gpos[better], gf[better]
-        part[:, take] = gpart[:, better]
+    _keep_closer_general((u, v, pos, f, part), np.flatnonzero(~certified), cv, q, knots_u, knots_v, degree_u,
+                         degree_v, samples_per_span, iterations)
     return u, v, pos, f, part
+
+
+def _keep_closer_general(result, rows, cv, q, knots_u, knots_v, degree_u: int, degree_v: int,
+                         samples_per_span: int, iterations: int, guess=None):
+    """The general search of :class:`autorig.math.nurbs._SurfaceQueries` (polynomial, open)
+    for the queries ``rows`` of q (N, 3), its result kept where closer: ``result`` = (u, v,
+    pos (N, 3), dist² (N,), partials (2, N, 3)), updated in place. ``cv`` (n_u, n_v, 3), or
+    (N, n_u, n_v, 3) one frame per query. ``guess`` = (u0, v0) (N,) each: its warm search from
+    there, else its global search."""
+    if not len(rows):
+        return
+    u, v, pos, f, part = result
+    every = len(rows) == len(q)                                                # (no copies then)
+    pick = (lambda x: x) if every else (lambda x: x[rows])                     # noqa: E731
+    general = _SurfaceQueries(pick(cv) if cv.ndim == 4 else cv, None, pick(q), knots_u, knots_v, degree_u,
+                              degree_v, False, False, samples_per_span, iterations)
+    if guess is None:
+        gu, gv, gpos, gf, gpart = general.full_search(np.arange(len(rows)))
+    else:
+        gu, gv, gpos, gf, gpart, _ = general.warm_search(pick(guess[0]), pick(guess[1]))
+    better = gf < f[rows]
+    take = rows[better]
+    u[take], v[take], pos[take], f[take] = gu[better], gv[better], gpos[better], gf[better]
+    part[:, take] = gpart[:, better]

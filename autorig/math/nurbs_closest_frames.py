@@ -11,7 +11,7 @@ change. A cell no moving CV reaches keeps the constant surface's exact bounds, s
 there are settled by an O(1) check per query (the cells beyond a window ruled out wholesale
 by a per-cell distance, a few window cells checked per query); near the moving CVs the bounds
 widen with their motion and those queries (like every other left open) go to
-:class:`autorig.math.nurbs._SurfaceQueries`, from the same guess.
+:class:`autorig.math.nurbs._SurfaceQueries`, from the same guess (its result kept where closer).
 """
 
 from __future__ import annotations
@@ -19,9 +19,9 @@ from __future__ import annotations
 import numpy as np
 
 from autorig.math.components import components_dot
-from autorig.math.nurbs import (_bezier_rows, _prepare, _sample_params, _span_polys, _SurfaceQueries, basis_functions,
+from autorig.math.nurbs import (_bezier_rows, _prepare, _sample_params, _span_polys, basis_functions,
                                 on_surface_tolerance2)
-from autorig.math.nurbs_closest import _Cells
+from autorig.math.nurbs_closest import _Cells, _keep_closer_general
 
 __all__ = ["RuledFrames", "solve_ruled_frames"]
 
@@ -393,7 +393,7 @@ def solve_ruled_frames(cv, q, knots_u, knots_v, degree_u: int, degree_v: int, di
     or from the nearest sample, settles the queries it brings onto the surface and the
     local minima :class:`_FrameCells` certifies global; the others get the general search
     of :class:`autorig.math.nurbs._SurfaceQueries` from the same guess (or its global
-    search), exactly as without this path."""
+    search), its result kept where closer (:func:`autorig.math.nurbs_closest._keep_closer_general`)."""
     if direction == 1:                       # make the linear direction the first
         rows_cv, knots_t, knots, degree = np.swapaxes(cv, -3, -2), knots_v, knots_u, degree_u
     else:
@@ -425,7 +425,7 @@ def solve_ruled_frames(cv, q, knots_u, knots_v, degree_u: int, degree_v: int, di
     probe = np.arange(0, n, 32) if guess is None and n >= 512 else None
     if probe is not None and 8 * np.count_nonzero(settle(probe, frames.newton(start(probe), probe,
                                                                           local=True))) < len(probe):
-        t, w, f, on = np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n, dtype=bool)
+        t, w, f, on = np.zeros(n), np.zeros(n), np.full(n, np.inf), np.zeros(n, dtype=bool)
         pos, s_t, s_w = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3))
     else:
         t, w, pos, f, conv, s_t, s_w = frames.newton(start(None), local=True)
@@ -441,16 +441,6 @@ def solve_ruled_frames(cv, q, knots_u, knots_v, degree_u: int, degree_v: int, di
     lin, s_t = kt.lo + t * (kt.hi - kt.lo), s_t / (kt.hi - kt.lo)
     u, v = (lin, w) if direction == 0 else (w, lin)
     part = np.stack([s_t, s_w]) if direction == 0 else np.stack([s_w, s_t])
-    open_rows = np.flatnonzero(~on)
-    if len(open_rows):
-        every = len(open_rows) == len(q)                                       # (no copies then)
-        pick = (lambda x: x) if every else (lambda x: x[open_rows])            # noqa: E731
-        general = _SurfaceQueries(pick(cv), None, pick(q), knots_u, knots_v, degree_u, degree_v, False,
-                                  False, samples_per_span, iterations)
-        if guess is None:
-            gu, gv, gpos, gf, gpart = general.full_search(np.arange(len(open_rows)))
-        else:
-            gu, gv, gpos, gf, gpart, _ = general.warm_search(pick(guess[0]), pick(guess[1]))
-        u[open_rows], v[open_rows], pos[open_rows], f[open_rows] = gu, gv, gpos, gf
-        part[:, open_rows] = gpart
+    _keep_closer_general((u, v, pos, f, part), np.flatnonzero(~on), cv, q, knots_u, knots_v, degree_u, degree_v,
+                         samples_per_span, iterations, guess)
     return u, v, pos, f, part

@@ -30,7 +30,8 @@ rectangle R_b of cells. The gradient and the Hessian of f,
 q, so a sign or a positive definiteness that holds at every corner of the box holds for
 every query inside. Where the Hessian is positive definite on R_b, f is strictly convex
 there and a converged result (a constrained stationary point in R_b) is its only minimum,
-hence the global one: every global minimizer lies in a cell not ruled out. The tests are
+hence the global one: every global minimizer lies in a cell not ruled out (so a query's
+result must lie in R_b, and a box with no cell left certifies nothing). The tests are
 exact Bernstein bounds of these polynomials in the cell's parameters (coefficients affine
 in q), the convexity test on cells halved both ways where the whole cell does not settle it
 (up to 3 times). Boxes left open are retried at half the edge, then each query as its own
@@ -39,7 +40,10 @@ grows with the boxes the queries occupy (few for a smooth motion), not with thei
 
 Queries left open (near a centre of curvature, a fold, a collapsed edge: f not provably
 convex there) get the general search of :class:`autorig.math.nurbs._SurfaceQueries`, whose
-result is kept where closer.
+result is kept where closer. A surface with a crease (an interior knot of multiplicity >= the
+degree: only C⁰ there) gets that search for every query: f can have a kink minimum on the
+crease, where the gradient test (which drops a cell whose f falls toward a side that is not a
+domain edge) would lose both neighbouring cells, and convexity on R_b says nothing across it.
 """
 
 from __future__ import annotations
@@ -51,8 +55,8 @@ import numpy as np
 
 from autorig.math.components import components_dot
 from autorig.math.nurbs import (_bezier_cell_rows, _elevation, _prepare, _sample_params, _span_of, _span_polys,
-                                _SurfaceQueries, on_surface_tolerance2)
-from autorig.math.nurbs_closest import _product_weights
+                                on_surface_tolerance2)
+from autorig.math.nurbs_closest import _keep_closer_general, _product_weights
 
 __all__ = ["patch_solvable", "PatchClosest", "solve_patch"]
 
@@ -84,6 +88,7 @@ def _split(m: int) -> np.ndarray:
             out[0, i, j] = comb(i, j) / 2.0 ** i
         for j in range(i, m + 1):
             out[1, i, j] = comb(m - i, j - i) / 2.0 ** (m - i)
+    out.setflags(write=False)
     return out
 
 
@@ -100,7 +105,9 @@ def _product_matrix(pa: int, qa: int, pb: int, qb: int) -> np.ndarray:
     """((pa+1)(qa+1)(pb+1)(qb+1), (pa+pb+1)(qa+qb+1)): the products a_ij b_kl of two tensor
     Bernstein polynomials of degrees (pa, qa) and (pb, qb) onto their product's coefficients."""
     w = np.einsum("ikm,jln->ijklmn", _product_weights(pa, pb), _product_weights(qa, qb))
-    return w.reshape((pa + 1) * (qa + 1) * (pb + 1) * (qb + 1), -1)
+    w = w.reshape((pa + 1) * (qa + 1) * (pb + 1) * (qb + 1), -1)
+    w.setflags(write=False)                     # (shared, read only)
+    return w
 
 
 def _raise(x, shape):
@@ -170,6 +177,7 @@ class PatchClosest:
         self.n_patch = len(coef)
         self.cv_scale = float(np.abs(cv).max(initial=0.0))
         self.on_surface2 = on_surface_tolerance2(cv)
+        self.creased = _creased(knots_u, self.pu) or _creased(knots_v, self.pv)    # (certifies nothing then)
         self.coarse = self._samples(self.START_PIECES)
         self.fine = self._samples(self.FINE_PIECES)
         self._certificate_cells(ku, kv)
@@ -333,15 +341,14 @@ class PatchClosest:
     def _clamp(self, u, v):
         return np.minimum(np.maximum(u, self.ulo), self.uhi), np.minimum(np.maximum(v, self.vlo), self.vhi)
 
-    def newton(self, q, u, v, e=None):
-        """Projected 2-D Newton on f from (u, v) (n,) for queries ``q`` (3, n) (``e`` (18, n)
-        the evaluation there, if known). Returns (u, v, S, S_u, S_v at the result (9, n),
-        f = dist² (n,), converged (n,) bool)."""
+    def newton(self, q, u, v):
+        """Projected 2-D Newton on f from (u, v) (n,) for queries ``q`` (3, n). Returns (u, v,
+        S, S_u, S_v at the result (9, n), f = dist² (n,), converged (n,) bool)."""
         tol_u, tol_v = 1e-9 * (self.uhi - self.ulo), 1e-9 * (self.vhi - self.vlo)
         taylor_u, taylor_v = 1e-6 * (self.uhi - self.ulo), 1e-6 * (self.vhi - self.vlo)
         n = len(u)
         u, v = self._clamp(u, v)
-        e = self.evaluate(u, v) if e is None else e
+        e = self.evaluate(u, v)
         r = e[_S] - q
         f = components_dot(r, r)
         out_u, out_v, out_e, out_f = u.copy(), v.copy(), e[_FIRST], f.copy()
@@ -427,10 +434,7 @@ class PatchClosest:
         d2 = ce[_S].T @ q                                                        # (K, n): |S_k|² − 2 S_k·q
         d2 *= -2.0
         d2 += components_dot(ce[_S], ce[_S])[:, None]
-        low = d2.min(axis=0)
-        best = np.zeros(q.shape[1], dtype=np.intp)
-        for k in range(1, len(d2)):
-            best[d2[k] == low] = k
+        best = len(d2) - 1 - np.argmin(d2[::-1], axis=0)                          # (the last of ties)
         e = np.take(ce, best, axis=1)
         u, v = cu[best], cv_[best]
         du, dv, _ = self._step(e[_SU], e[_SV], e, e[_S] - q, u, v)
@@ -451,24 +455,27 @@ class PatchClosest:
     def certify(self, q, u, v, f, converged):
         """(n,) bool: the results (u, v, f = dist²) of queries ``q`` (3, n) are global minima
         (module docstring: per box of query space; the queries of boxes the test leaves open
-        go into boxes of half the edge, up to ``BOX_LEVELS`` times)."""
+        go into boxes of half the edge, up to ``BOX_LEVELS`` times). On a creased surface only
+        the queries on it (:func:`_creased`)."""
         ok = f <= self.on_surface2
-        check = np.flatnonzero(converged & ~ok)
+        check = np.flatnonzero(converged & ~ok) if not self.creased else np.zeros(0, dtype=np.intp)
         edge = 0.5 * float(np.mean(np.max(self.cert_hi - self.cert_lo, axis=1))) + 1e-300
         for level in range(self.BOX_LEVELS + 1):
             if not len(check):
                 break
             # (the last level: each query its own box of no size, the sharpest test)
-            good = self._certify_boxes(np.take(q, check, axis=1), np.sqrt(f[check]),
+            good = self._certify_boxes(np.take(q, check, axis=1), u[check], v[check], np.sqrt(f[check]),
                                        edge if level < self.BOX_LEVELS else None)
             ok[check[good]] = True
             check = check[~good]
             edge *= 0.5
         return ok
 
-    def _certify_boxes(self, q, dist, edge):
-        """(n,) bool: the box test for queries q (3, n) whose results lie ``dist`` (n,) away,
-        in boxes of ``edge`` (None: each query its own box, its only corner)."""
+    def _certify_boxes(self, q, u, v, dist, edge):
+        """(n,) bool: the box test for queries q (3, n) whose results (u, v) (n,) each lie
+        ``dist`` (n,) away, in boxes of ``edge`` (None: each query its own box, its only
+        corner). A query passes when its box does and its result lies in the box's rectangle
+        of cells (a box with no cell left passes nothing)."""
         if edge is None:
             corners = q.T
             box, at = np.arange(len(corners)), np.arange(len(corners))[:, None]
@@ -497,8 +504,13 @@ class PatchClosest:
         pc, pv_ = np.nonzero(need.T)                                             # cell by cell
         positive = np.zeros_like(need)
         positive[pv_, pc] = self._convex(corners[pv_], pc)
-        box_ok = ~(inside & ~positive[at].all(axis=1)).any(axis=1)
-        return box_ok[box]
+        box_ok = ~(inside & ~positive[at].all(axis=1)).any(axis=1) & near.any(axis=1)
+        last_u, last_v = len(self.cert_bu) - 2, len(self.cert_bv) - 2
+        u0, v0 = np.minimum(u0, last_u)[box], np.minimum(v0, last_v)[box]
+        u1, v1 = np.maximum(u1, 0)[box], np.maximum(v1, 0)[box]
+        held = ((u >= self.cert_bu[u0]) & (u <= self.cert_bu[u1 + 1])
+                & (v >= self.cert_bv[v0]) & (v <= self.cert_bv[v1 + 1]))
+        return box_ok[box] & held
 
     def _no_minimum(self, near, lo, hi):
         """(B, C) bool for the (box, cell) pairs ``near`` marks: the cell holds no minimum of f
@@ -633,14 +645,32 @@ class PatchClosest:
         return tuple(out)
 
 
+def _creased(knots, degree: int) -> bool:
+    """Whether an interior knot has multiplicity >= ``degree`` (Maya ``knots``): the surface is
+    only C⁰ across it, so f can have a kink minimum there, which neither the gradient test
+    (it sees a cell's own slope only) nor the convexity test (it holds cell by cell) accounts for."""
+    k = np.asarray(knots, dtype=np.float64)
+    inner = _span_polys(_prepare(knots, degree)).breaks[1:-1]
+    return bool(np.any(np.count_nonzero(k[None, :] == inner[:, None], axis=1) >= degree))
+
+
 def solve_patch(cv, q, knots_u, knots_v, degree_u: int, degree_v: int, samples_per_span: int, iterations: int,
                 guess=None):
     """Closest points of queries q (N, 3) on a surface :func:`patch_solvable` accepts (``cv``
     (n_u, n_v, 3)): (u, v, pos (N, 3), dist² (N,), partials (2, N, 3) = S_u, S_v). ``guess`` =
     (u0, v0) (N,) each or None: Newton from there, and the queries it leaves uncertified from
     the start (kept where closer). The queries the certificate leaves open get the general
-    search of :class:`autorig.math.nurbs._SurfaceQueries` (its result kept where closer)."""
-    search = PatchClosest(cv, knots_u, knots_v, degree_u, degree_v)
+    search of :class:`autorig.math.nurbs._SurfaceQueries` (its result kept where closer);
+    ``iterations`` bounds the Newton steps of both. A surface with a crease (an interior knot
+    of multiplicity >= the degree, either way) gets the general search for every query, from
+    the guess if given, exactly as a surface this path does not take."""
+    if _creased(knots_u, degree_u) or _creased(knots_v, degree_v):
+        n = len(q)
+        out = (np.zeros(n), np.zeros(n), np.zeros((n, 3)), np.full(n, np.inf), np.zeros((2, n, 3)))
+        _keep_closer_general(out, np.arange(n), cv, q, knots_u, knots_v, degree_u, degree_v, samples_per_span,
+                             iterations, guess)
+        return out
+    search = PatchClosest(cv, knots_u, knots_v, degree_u, degree_v, iterations)
     if guess is None:
         u, v, e, f, ok = search.search(q)
     else:
@@ -653,13 +683,6 @@ def solve_patch(cv, q, knots_u, knots_v, degree_u: int, degree_v: int, samples_p
             u[at], v[at], e[:, at], f[at], ok[at] = su[pick], sv[pick], se[:, pick], sf[pick], sok[pick]
     pos = np.ascontiguousarray(e[_OUT_S].T)
     part = np.stack([e[_OUT_SU].T, e[_OUT_SV].T])
-    open_rows = np.flatnonzero(~ok)
-    if len(open_rows):
-        general = _SurfaceQueries(cv, None, q[open_rows], knots_u, knots_v, degree_u, degree_v, False, False,
-                                  samples_per_span, iterations)
-        gu, gv, gpos, gf, gpart = general.full_search(np.arange(len(open_rows)))
-        better = gf < f[open_rows]
-        take = open_rows[better]
-        u[take], v[take], pos[take], f[take] = gu[better], gv[better], gpos[better], gf[better]
-        part[:, take] = gpart[:, better]
+    _keep_closer_general((u, v, pos, f, part), np.flatnonzero(~ok), cv, q, knots_u, knots_v, degree_u, degree_v,
+                         samples_per_span, iterations)
     return u, v, pos, f, part

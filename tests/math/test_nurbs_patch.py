@@ -261,3 +261,74 @@ def test_no_minimum_cells_have_a_one_signed_gradient(make):
         falls = [np.all(g_u > 0) and bu[iu] > ulo, np.all(g_u < 0) and bu[iu + 1] < uhi,
                  np.all(g_v > 0) and bv[iv] > vlo, np.all(g_v < 0) and bv[iv + 1] < vhi]
         assert any(falls), (b, c)
+
+
+def _creased(profile, knots_u):
+    """A bicubic sheet extruded along y from an (x, z) ``profile`` of Bézier segments that
+    share their end CVs (``knots_u``: every interior knot triple, so the sheet is only C⁰
+    there)."""
+    prof = np.array(profile, dtype=float)
+    cvs = np.zeros((len(prof), 4, 3))
+    cvs[..., 0], cvs[..., 1], cvs[..., 2] = prof[:, None, 0], np.linspace(-1, 1, 4)[None], prof[:, None, 1]
+    return cvs, np.array(knots_u, dtype=float), np.array([0, 0, 0, 1, 1, 1.0]), 3, 3
+
+
+def _segments(*points):
+    """A polyline's corners as cubic Bézier segments' CVs (each segment straight)."""
+    pts = [np.array(p, dtype=float) for p in points]
+    out = [a + (b - a) * k / 3 for a, b in zip(pts[:-1], pts[1:]) for k in range(3)]
+    return out + [pts[-1]]
+
+
+@pytest.mark.parametrize("case", [
+    # a ridge (convex crease away from the query): the global minimum on the kink at u = 1,
+    # a local one on the far arm (a guess there was certified before)
+    (_segments((-2, 0), (0, 1), (2, 0), (3, 4)), [0, 0, 0, 1, 1, 1, 2, 2, 2, 3, 3, 3], (0.0, 0.0, 3.0),
+     2.0, [2 + 10 / 17, 0.5, 2.5]),
+    # a V (concave crease toward the query): two arm minima, each cell convex
+    (_segments((-2, 2), (0, 0), (3, 1.5)), [0, 0, 0, 1, 1, 1, 2, 2, 2], (0.0, 0.0, 1.2),
+     1.2 / np.sqrt(2.0), [1.16, 1.2, 0.7]),
+])
+def test_a_creased_surface_gives_the_global_minimum(case):
+    """A surface with a C⁰ crease (an interior knot of multiplicity = degree): from guesses on
+    either arm and without one, the dense brute force's distance (the known global one); the
+    patch search certifies nothing off the surface there."""
+    profile, knots_u, query, best, starts = case
+    cvs, ku, kv, du, dv = _creased(profile, knots_u)
+    assert ncp.patch_solvable(cvs.shape, du, dv, None, False, False)
+    q = np.tile(np.array(query), (len(starts) + 1, 1))
+    brute, _ = cKDTree(_dense(cvs, ku, kv, du, dv, 601)).query(q)
+    np.testing.assert_allclose(brute, best, atol=1e-4)
+    _, _, _, dist = nb.closest_point_on_surface(cvs, ku, kv, du, dv, q)
+    np.testing.assert_allclose(dist, best, atol=1e-9)
+    guess = (np.array([0.5] + starts), np.full(len(q), 0.5))
+    _, _, pos, dist = nb.closest_point_on_surface(cvs, ku, kv, du, dv, q, guess=guess)
+    np.testing.assert_allclose(dist, best, atol=1e-9)
+    assert np.all(dist <= brute + 1e-12)
+    *_, ok = ncp.PatchClosest(cvs, ku, kv, du, dv).search(q, guess[0], guess[1])
+    assert not ok.any()
+
+
+def test_certify_checks_the_result_against_its_box():
+    """The certificate checks each query's own result: the global minimum's distance with
+    parameters in another basin, or a distance below the minimum (no cell can hold such a
+    point), is not certified; the true result is."""
+    cvs, ku, kv, du, dv = _height_field()
+    search = ncp.PatchClosest(cvs, ku, kv, du, dv)
+    q = np.array([[2.0, 2.0, 1.0], [1.0, 3.0, 0.8]])
+    u, v, e, f, ok = search.search(q)
+    assert ok.all() and np.all(f > 1e-3)
+    qt, conv = np.ascontiguousarray(q.T), np.ones(len(q), dtype=bool)
+    assert search.certify(qt, u, v, f, conv).all()
+    (ulo, uhi), (vlo, vhi) = nb.knot_domain(ku, du), nb.knot_domain(kv, dv)
+    far_u, far_v = np.where(u < 0.5 * (ulo + uhi), uhi, ulo), np.where(v < 0.5 * (vlo + vhi), vhi, vlo)
+    assert not search.certify(qt, far_u, far_v, f, conv).any()
+    assert not search.certify(qt, u, v, 0.25 * f, conv).any()
+
+
+def test_cached_tables_are_read_only():
+    """The lru-cached tables shared between searches cannot be written by accident."""
+    for table in (ncp._split(3), ncp._product_matrix(3, 2, 2, 3)):
+        assert not table.flags.writeable
+        with pytest.raises(ValueError):
+            table[0, 0] = 1.0

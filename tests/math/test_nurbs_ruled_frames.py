@@ -355,3 +355,29 @@ def test_large_batches_match_the_general_search(kind):
     np.testing.assert_allclose(pos[unique], gpos[unique], atol=1e-8)
     brute = np.concatenate([_brute_frame(anim[f], ku, kv, du, dv, q[frames == f]) for f in range(4)])
     assert np.all(dist <= brute + 1e-9)
+
+
+@pytest.mark.parametrize("with_guess", [False, True])
+def test_the_general_fallback_keeps_the_closer_result(with_guess):
+    """``nurbs_closest._keep_closer_general`` on animated frames (one CV set per query): rows
+    whose result is already closer than the general search's keep it untouched; the others get
+    the general search's (from the guess when given, as ``_SurfaceQueries`` alone gives it)."""
+    from autorig.math import nurbs_closest as nc
+
+    anim, ku, kv, du, dv = _animated(_ribbon)
+    rng = np.random.default_rng(4)
+    q = anim.reshape(len(anim), -1, 3).mean(1) + rng.normal(scale=0.5, size=(len(anim), 3))
+    n = len(q)
+    guess = (np.full(n, 0.5), np.full(n, 1.0)) if with_guess else None
+    gu, gv, gpos, gf = _general(anim, q, ku, kv, du, dv, guess)
+    u, v, pos, part = np.full(n, -1.0), np.full(n, -2.0), np.full((n, 3), 7.0), np.full((2, n, 3), 9.0)
+    f = np.where(np.arange(n) % 2 == 0, 0.5 * gf, np.inf)                      # even rows: closer already
+    rows = np.arange(n)
+    nc._keep_closer_general((u, v, pos, f, part), rows, anim, q, ku, kv, du, dv, 4, 20, guess)
+    even, odd = rows[::2], rows[1::2]
+    assert np.all(u[even] == -1.0) and np.all(pos[even] == 7.0) and np.all(part[:, even] == 9.0)
+    np.testing.assert_array_equal(f[even], 0.5 * gf[even])
+    np.testing.assert_array_equal(u[odd], gu[odd])
+    np.testing.assert_array_equal(v[odd], gv[odd])
+    np.testing.assert_array_equal(pos[odd], gpos[odd])
+    np.testing.assert_array_equal(f[odd], gf[odd])
