@@ -315,6 +315,10 @@ def rigid_inverse(m) -> np.ndarray:
     puts ``t`` in the bottom row, where ``-Rᵀt`` reads it before that row is reset.
     """
     m = _f(m)
+    if m.ndim == 2:     # one matrix: plain arithmetic, in the batched branch's order (same bits)
+        (a, b, c, x), (d, e, f, y), (g, h, i, z) = m[:3].tolist()
+        return np.array([[a, d, g, -(a * x + d * y + g * z)], [b, e, h, -(b * x + e * y + h * z)],
+                         [c, f, i, -(c * x + f * y + i * z)], [0.0, 0.0, 0.0, 1.0]])
     out = np.take(m.reshape(-1, 16), _TRANSPOSED, axis=1).reshape(m.shape)
     t0, t1, t2 = out[..., 3, 0].copy(), out[..., 3, 1].copy(), out[..., 3, 2].copy()
     for i in range(3):  # row i of Rᵀ is column i of R

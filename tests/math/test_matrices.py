@@ -263,6 +263,19 @@ def test_rigid_inverse_matches_the_affine_inverse_for_any_batch_shape():
     assert np.array_equal(rigid_inverse(np.eye(4)), np.eye(4))
 
 
+def test_rigid_inverse_of_one_matrix_has_the_batched_bits():
+    # one matrix takes plain arithmetic; it must give exactly what the same matrix gives in a batch
+    from autorig.math import euler_to_matrix
+    rng = np.random.default_rng(14)
+    m = compose(rng.normal(size=(50, 3)) * 10.0 ** rng.uniform(-3, 3, (50, 1)),
+                euler_to_matrix(rng.uniform(-3, 3, (50, 3)), "xyz"))
+    batched = rigid_inverse(m)
+    for k in (0, 17, 49):
+        one = rigid_inverse(m[k])
+        assert one.shape == (4, 4) and one.dtype == np.float64
+        assert np.array_equal(one.view(np.int64), batched[k].view(np.int64))
+
+
 def test_is_rigid_accepts_rotations_and_translations_only():
     from autorig.math import euler_to_matrix, is_rigid
     rng = np.random.default_rng(5)
