@@ -194,7 +194,7 @@ def reduce_keys(values: np.ndarray, budget: np.ndarray, *, rotation: bool = Fals
 
     The first and last frames are always kept (chunks of a long clip join there); a track whose
     kept keys over the whole clip stay within :data:`CONSTANT_EPS` of its first (:func:`track_deviations`)
-    is written with one key (``autorig.shadow.bake``).
+    is written with one key by the bake.
     """
     comps = np.ascontiguousarray(np.moveaxis(np.asarray(values, dtype=np.float64), -1, 0))
     budget = np.broadcast_to(np.asarray(budget, dtype=np.float64), comps.shape[1:2])

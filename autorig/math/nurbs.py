@@ -816,7 +816,7 @@ def _speed_at(cvs, knots, degree, u_const, weights, quadrature=None) -> np.ndarr
         planes = _coordinate_planes(cvs)                                     # (d, n, B)
         if planes.shape[-1] >= _POLY_SPEED_MIN_BATCH:
             d_coef = _derivative_planes(planes, kn)
-            moving = _moving_spans(cvs, kn, d_coef)
+            moving = _moving_spans(d_coef)
             split = _speed_split(u_const, kn, d_coef, _square_coefficients(d_coef, moving), moving)
             if quadrature is not None and moving is not None:
                 rows, on_moving, still = split
@@ -847,16 +847,13 @@ def _coordinate_planes(cvs: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(np.transpose(cvs.reshape(-1, n, d), (2, 1, 0)))
 
 
-def _moving_spans(cvs: np.ndarray, kn: _Knots, coef: np.ndarray | None = None) -> np.ndarray | None:
-    """(S,) bool: the spans whose |C'| may differ between the batch's curves (frames) ``cvs``
-    (..., n, d); None when all do (nothing to skip). A span whose C' polynomial is the same
-    in every frame (as when its control points stay put) has the same |C'| in every frame:
-    computed once. Compared through ``coef`` (d, S, m, B): C'\'s span polynomials
-    (:func:`_derivative_planes`) or C\'s coefficients of t¹…t^p (C' up to constant
-    factors), built from ``cvs`` when not given; contiguous along the frames, so the
+def _moving_spans(coef: np.ndarray) -> np.ndarray | None:
+    """(S,) bool: the spans whose |C'| may differ between the batch's curves (frames); None when
+    all do (nothing to skip). A span whose C' polynomial is the same in every frame (as when its
+    control points stay put) has the same |C'| in every frame: computed once. Compared through
+    ``coef`` (d, S, m, B): C'\'s span polynomials (:func:`_derivative_planes`) or C\'s
+    coefficients of t¹…t^p (C' up to constant factors); contiguous along the frames, so the
     comparisons run down long rows."""
-    if coef is None:
-        coef = _derivative_planes(_coordinate_planes(np.asarray(cvs, dtype=np.float64)), kn)
     if coef.shape[-1] < 2:
         return None
     # Coefficients that move mostly do so within the first frames: only the spans that look
@@ -1048,7 +1045,7 @@ def arc_length_table(cvs, knots, degree: int, samples_per_span: int = 16, weight
         d_coef = (_derivative_planes(_coordinate_planes(cvs), kn) if span_planes is None
                   else _differentiate_planes(span_planes, kn))       # (d, S, p, F)
         # Spans whose C' does not move get their pieces and slopes once.
-        moving = _moving_spans(cvs, kn, d_coef)
+        moving = _moving_spans(d_coef)
         squares = _square_coefficients(d_coef, moving)
         rows, on_moving, still = _speed_split(nodes, kn, d_coef, squares, moving)
         if rows is None:
@@ -1473,7 +1470,7 @@ class FramedArcLength:
         n_span, n_frames = len(sp.inv_h), cvs.shape[0]
         if span_planes is None:
             span_planes = span_coefficient_planes(cvs, knots, degree)              # (d, S, p+1, F)
-        moving = _moving_spans(cvs, kn, span_planes[:, :, 1:])
+        moving = _moving_spans(span_planes[:, :, 1:])
         moving = np.ones(n_span, dtype=bool) if moving is None else moving
         # C' and |C'|² per frame on the moving spans only (the others are tabulated once)
         mv = np.flatnonzero(moving)

@@ -640,7 +640,8 @@ def test_batched_arc_length_with_still_control_points_matches_frame_by_frame(deg
     cvs[5, moving] = cvs[5, moving[0]]                         # C' vanishes on the moving spans
     sp = nb._span_polys(nb._prepare(kn, degree))
     parked = [f for f in sp.first if all(f + j in still for j in range(degree + 1))]
-    assert parked == [] or nb._moving_spans(cvs, nb._prepare(kn, degree)) is not None
+    d_coef = nb._derivative_planes(nb._coordinate_planes(cvs), nb._prepare(kn, degree))
+    assert parked == [] or nb._moving_spans(d_coef) is not None
     table = nb.arc_length_table(cvs, kn, degree, 4)
     length = nb.arc_length(cvs, kn, degree)
     for f in (0, 5, 44, 89):
