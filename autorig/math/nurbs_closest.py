@@ -41,8 +41,8 @@ from math import comb
 import numpy as np
 
 from autorig.math.components import components_dot
-from autorig.math.nurbs import (_bezier_rows, _prepare, _sample_params, _span_polys, _SurfaceQueries,
-                                on_surface_tolerance2)
+from autorig.math.nurbs import _prepare, _sample_params, _span_polys
+from autorig.math.nurbs_search import SurfaceSearch, _bezier_rows, on_surface_tolerance2
 
 __all__ = ["ruled_direction", "RuledClosest", "solve_ruled"]
 
@@ -759,7 +759,7 @@ def solve_ruled(cv, q, knots_u, knots_v, degree_u: int, degree_v: int, direction
     :func:`ruled_direction`; ``cv`` (n_u, n_v, 3)): (u, v, pos (N, 3),
     dist² (N,), partials (2, N, 3) = S_u, S_v). ``guess`` = (u0, v0) (N,) each or None.
     The queries the 1-D certificate leaves open get the general search of
-    :class:`autorig.math.nurbs._SurfaceQueries` (its result kept where closer)."""
+    :class:`autorig.math.nurbs_search.SurfaceSearch` (its result kept where closer)."""
     if direction == 1:                       # make the linear direction the first
         rows_cv = np.swapaxes(cv, -3, -2)
         knots_t, knots, degree = knots_v, knots_u, degree_u
@@ -782,7 +782,7 @@ def solve_ruled(cv, q, knots_u, knots_v, degree_u: int, degree_v: int, direction
 
 def _keep_closer_general(result, rows, cv, q, knots_u, knots_v, degree_u: int, degree_v: int,
                          samples_per_span: int, iterations: int, guess=None):
-    """The general search of :class:`autorig.math.nurbs._SurfaceQueries` (polynomial, open)
+    """The general search of :class:`autorig.math.nurbs_search.SurfaceSearch` (polynomial, open)
     for the queries ``rows`` of q (N, 3), its result kept where closer: ``result`` = (u, v,
     pos (N, 3), dist² (N,), partials (2, N, 3)), updated in place. ``cv`` (n_u, n_v, 3), or
     (N, n_u, n_v, 3) one frame per query. ``guess`` = (u0, v0) (N,) each: its warm search from
@@ -792,7 +792,7 @@ def _keep_closer_general(result, rows, cv, q, knots_u, knots_v, degree_u: int, d
     u, v, pos, f, part = result
     every = len(rows) == len(q)                                                # (no copies then)
     pick = (lambda x: x) if every else (lambda x: x[rows])                     # noqa: E731
-    general = _SurfaceQueries(pick(cv) if cv.ndim == 4 else cv, None, pick(q), knots_u, knots_v, degree_u,
+    general = SurfaceSearch(pick(cv) if cv.ndim == 4 else cv, None, pick(q), knots_u, knots_v, degree_u,
                               degree_v, False, False, samples_per_span, iterations)
     if guess is None:
         gu, gv, gpos, gf, gpart = general.full_search(np.arange(len(rows)))

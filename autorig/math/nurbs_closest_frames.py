@@ -11,7 +11,7 @@ change. A cell no moving CV reaches keeps the constant surface's exact bounds, s
 there are settled by an O(1) check per query (the cells beyond a window ruled out wholesale
 by a per-cell distance, a few window cells checked per query); near the moving CVs the bounds
 widen with their motion and those queries (like every other left open) go to
-:class:`autorig.math.nurbs._SurfaceQueries`, from the same guess (its result kept where closer).
+:class:`autorig.math.nurbs_search.SurfaceSearch`, from the same guess (its result kept where closer).
 """
 
 from __future__ import annotations
@@ -19,9 +19,9 @@ from __future__ import annotations
 import numpy as np
 
 from autorig.math.components import components_dot
-from autorig.math.nurbs import (_bezier_rows, _prepare, _sample_params, _span_polys, basis_functions,
-                                on_surface_tolerance2)
+from autorig.math.nurbs import _prepare, _sample_params, _span_polys, basis_functions
 from autorig.math.nurbs_closest import _Cells, _keep_closer_general
+from autorig.math.nurbs_search import _bezier_rows, on_surface_tolerance2
 
 __all__ = ["RuledFrames", "solve_ruled_frames"]
 
@@ -392,7 +392,7 @@ def solve_ruled_frames(cv, q, knots_u, knots_v, degree_u: int, degree_v: int, di
     from the guess (u0, v0) (N,) each (then, for those it leaves, from the nearest sample),
     or from the nearest sample, settles the queries it brings onto the surface and the
     local minima :class:`_FrameCells` certifies global; the others get the general search
-    of :class:`autorig.math.nurbs._SurfaceQueries` from the same guess (or its global
+    of :class:`autorig.math.nurbs_search.SurfaceSearch` from the same guess (or its global
     search), its result kept where closer (:func:`autorig.math.nurbs_closest._keep_closer_general`)."""
     if direction == 1:                       # make the linear direction the first
         rows_cv, knots_t, knots, degree = np.swapaxes(cv, -3, -2), knots_v, knots_u, degree_u

@@ -39,7 +39,7 @@ box. A query on the surface (distance within roundoff) is its own certificate. T
 grows with the boxes the queries occupy (few for a smooth motion), not with their number.
 
 Queries left open (near a centre of curvature, a fold, a collapsed edge: f not provably
-convex there) get the general search of :class:`autorig.math.nurbs._SurfaceQueries`, whose
+convex there) get the general search of :class:`autorig.math.nurbs_search.SurfaceSearch`, whose
 result is kept where closer. A surface with a crease (an interior knot of multiplicity >= the
 degree: only C⁰ there) gets that search for every query: f can have a kink minimum on the
 crease, where the gradient test (which drops a cell whose f falls toward a side that is not a
@@ -54,9 +54,9 @@ from math import comb
 import numpy as np
 
 from autorig.math.components import components_dot
-from autorig.math.nurbs import (_bezier_cell_rows, _elevation, _prepare, _sample_params, _span_of, _span_polys,
-                                on_surface_tolerance2)
+from autorig.math.nurbs import _prepare, _sample_params, _span_of, _span_polys
 from autorig.math.nurbs_closest import _keep_closer_general, _product_weights
+from autorig.math.nurbs_search import _bezier_cell_rows, _elevation, on_surface_tolerance2
 
 __all__ = ["patch_solvable", "PatchClosest", "solve_patch"]
 
@@ -660,7 +660,7 @@ def solve_patch(cv, q, knots_u, knots_v, degree_u: int, degree_v: int, samples_p
     (n_u, n_v, 3)): (u, v, pos (N, 3), dist² (N,), partials (2, N, 3) = S_u, S_v). ``guess`` =
     (u0, v0) (N,) each or None: Newton from there, and the queries it leaves uncertified from
     the start (kept where closer). The queries the certificate leaves open get the general
-    search of :class:`autorig.math.nurbs._SurfaceQueries` (its result kept where closer);
+    search of :class:`autorig.math.nurbs_search.SurfaceSearch` (its result kept where closer);
     ``iterations`` bounds the Newton steps of both. A surface with a crease (an interior knot
     of multiplicity >= the degree, either way) gets the general search for every query, from
     the guess if given, exactly as a surface this path does not take."""

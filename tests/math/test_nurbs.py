@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from autorig.math import nurbs as nb
+from autorig.math import nurbs_search as ns
 
 CUBIC5 = [0, 0, 0, 1, 2, 2, 2]
 
@@ -482,7 +483,7 @@ def test_bezier_cell_bounds_are_lower_bounds():
     cvs = rng.normal(size=(5, 6, 3))
     ku, kv = nb.uniform_maya_knots(5, 3), nb.uniform_maya_knots(6, 2)
     q = rng.normal(scale=2, size=(30, 3))
-    s = nb._SurfaceQueries(cvs, None, q, ku, kv, 3, 2, False, False, 4, 20)
+    s = ns.SurfaceSearch(cvs, None, q, ku, kv, 3, 2, False, False, 4, 20)
     anchor = nb.surface_point(cvs, ku, kv, 3, 2, rng.uniform(0, 2, 30), rng.uniform(0, 4, 30))
     lb = s.lower_bounds(np.arange(30), anchor)                       # (30, C)
     nv = len(s.bv) - 1
@@ -550,7 +551,7 @@ def test_closest_point_on_surface_off_surface_queries_vs_brute_force(height):
 
 
 def _cell_samples(s, c, n=13):
-    """Dense parameters (n², ) over cell c of a _SurfaceQueries."""
+    """Dense parameters (n², ) over cell c of a SurfaceSearch."""
     iu, iv = divmod(c, len(s.bv) - 1)
     gu, gv = np.meshgrid(np.linspace(s.bu[iu], s.bu[iu + 1], n), np.linspace(s.bv[iv], s.bv[iv + 1], n),
                          indexing="ij")
@@ -566,7 +567,7 @@ def test_cell_certificates_hold_on_dense_samples():
     cvs = _bumpy_patches(4, 1, 5, 0.6)[0]
     ku, kv = nb.uniform_maya_knots(5, 3), nb.uniform_maya_knots(5, 3)
     q = np.c_[rng.uniform(0, 4, (40, 2)), rng.uniform(-1.5, 1.5, 40)]
-    s = nb._SurfaceQueries(cvs, None, q, ku, kv, 3, 3, False, False, 4, 20)
+    s = ns.SurfaceSearch(cvs, None, q, ku, kv, 3, 3, False, False, 4, 20)
     s.boxes(np.arange(40))
     n_cells = (len(s.bu) - 1) * (len(s.bv) - 1)
     rows, cells = np.divmod(np.arange(40 * n_cells), n_cells)

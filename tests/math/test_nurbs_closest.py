@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from autorig.math import nurbs as nb
+from autorig.math import nurbs_search as ns
 
 
 def _ribbon():
@@ -175,7 +176,7 @@ def test_newton_from_far_starts_reaches_stationary_points():
     rng = np.random.default_rng(11)
     n = 400
     q = np.stack([rng.uniform(-1, 7, n), rng.uniform(-1.5, 1.5, n), rng.uniform(-1.5, 1.5, n)], -1)
-    search = nb._SurfaceQueries(cvs, None, q, ku, kv, du, dv, False, False, 4, 40)
+    search = ns.SurfaceSearch(cvs, None, q, ku, kv, du, dv, False, False, 4, 40)
     idx = np.arange(n)
     u0, v0 = rng.uniform(0, 1, n), np.where(q[:, 0] > 3, 0.0, 4.0)               # the far end
     start = np.linalg.norm(nb.surface_point(cvs, ku, kv, du, dv, u0, v0) - q, axis=-1)

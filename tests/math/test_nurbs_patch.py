@@ -1,13 +1,14 @@
 """Closest point on a constant polynomial surface of degree >= 2 both ways
 (autorig.math.nurbs_closest_patch): the evaluation, the certificate and the search against
 independent references (``surface_derivatives``, dense brute force with a KD-tree, the
-general search of ``_SurfaceQueries``)."""
+general search of ``SurfaceSearch``)."""
 
 import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
 from autorig.math import nurbs as nb
+from autorig.math import nurbs_search as ns
 from autorig.math import nurbs_closest_patch as ncp
 
 
@@ -115,7 +116,7 @@ def test_closest_point_vs_dense_brute_force_and_the_general_search(make):
     sd = nb.surface_derivatives(cvs, ku, kv, du, dv, u, v, 1)
     np.testing.assert_allclose(s_u, sd[1, 0], atol=1e-6)
     np.testing.assert_allclose(s_v, sd[0, 1], atol=1e-6)
-    general = nb._SurfaceQueries(cvs, None, q, ku, kv, du, dv, False, False, 4, 20)
+    general = ns.SurfaceSearch(cvs, None, q, ku, kv, du, dv, False, False, 4, 20)
     gu, gv, _, gd2, _ = general.full_search(np.arange(len(q)))
     gd = np.sqrt(gd2)
     np.testing.assert_allclose(dist, gd, atol=1e-9)

@@ -2,13 +2,14 @@
 solve_ruled_frames): each query on its own frame's ribbon. Checked frame by frame against
 independent brute force (dense sampling of ``surface_point``, then the best sample refined
 by a dense local grid), ``surface_derivatives``, and the general search
-(``nurbs._SurfaceQueries``) the lean path stands in for."""
+(``nurbs_search.SurfaceSearch``) the lean path stands in for."""
 
 import numpy as np
 import pytest
 
 from autorig.graph.data import NurbsSurfaceData
 from autorig.math import nurbs as nb
+from autorig.math import nurbs_search as ns
 from autorig.math import nurbs_closest_frames as ncf
 
 from tests.math.test_nurbs_ruled import _assert_consistent, _bilinear, _collapsed, _ribbon, _transposed, _u_shape
@@ -76,7 +77,7 @@ def _queries(anim, ku, kv, du, dv, rng, per_frame=30):
 
 def _general(cv, q, ku, kv, du, dv, guess=None):
     """The general search's answer (no ruled path): (u, v, pos, dist²)."""
-    search = nb._SurfaceQueries(cv, None, q, ku, kv, du, dv, False, False, 4, 20)
+    search = ns.SurfaceSearch(cv, None, q, ku, kv, du, dv, False, False, 4, 20)
     out = search.full_search(np.arange(len(q))) if guess is None else search.warm_search(*guess)
     return out[:4]
 
@@ -295,7 +296,7 @@ def test_frame_cells_hold_on_every_frame(make, moving):
         rows0 = cvs if linear == 0 else np.swapaxes(cvs, 0, 1)
         still = ncf._FrameCells(rows0[None], np.zeros((1, 3)), knots, search.kv, degree).cells
         kn = search.kv
-        reaches = np.abs(nb._bezier_rows(kn, 8 if degree > 1 else 1))[:, -1].reshape(len(breaks) - 1, -1).max(1) == 0
+        reaches = np.abs(ns._bezier_rows(kn, 8 if degree > 1 else 1))[:, -1].reshape(len(breaks) - 1, -1).max(1) == 0
         assert reaches.any()
         for name in ("rho", "alpha", "sigma", "m_vv", "m_dv", "beta", "reach"):
             np.testing.assert_array_equal(getattr(cells, name)[reaches], getattr(still, name)[reaches])
@@ -361,7 +362,7 @@ def test_large_batches_match_the_general_search(kind):
 def test_the_general_fallback_keeps_the_closer_result(with_guess):
     """``nurbs_closest._keep_closer_general`` on animated frames (one CV set per query): rows
     whose result is already closer than the general search's keep it untouched; the others get
-    the general search's (from the guess when given, as ``_SurfaceQueries`` alone gives it)."""
+    the general search's (from the guess when given, as ``SurfaceSearch`` alone gives it)."""
     from autorig.math import nurbs_closest as nc
 
     anim, ku, kv, du, dv = _animated(_ribbon)

@@ -1,4 +1,4 @@
-"""The general closest-point search on a surface (autorig.math.nurbs._SurfaceQueries) where
+"""The general closest-point search on a surface (autorig.math.nurbs_search.SurfaceSearch) where
 surfaces degenerate: rows that meet (a lens corner, |S_u| = 0), creases (C0 span breaks of a
 linear direction) and warm starts on animated surfaces. References are independent: dense
 brute force (``_brute_frame``), closed-form distances to flat pieces, and zero for queries
@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from autorig.math import nurbs as nb
+from autorig.math import nurbs_search as ns
 
 from tests.math.surface_search_misses import MISSES
 from tests.math.test_nurbs_ruled import _collapsed
@@ -17,7 +18,7 @@ from tests.math.test_nurbs_ruled_frames import _animated, _brute_frame, _queries
 
 
 def _search(cv, q, ku, kv, du, dv):
-    return nb._SurfaceQueries(cv, None, q, ku, kv, du, dv, False, False, 4, 20)
+    return ns.SurfaceSearch(cv, None, q, ku, kv, du, dv, False, False, 4, 20)
 
 
 def _collapsed_frames():
@@ -127,17 +128,17 @@ def test_on_surface_tolerance_is_the_scaled_roundoff_and_needs_no_guard():
     cvs = np.zeros((3, 2, 4, 3))
     cvs[1, 0, 2, 1] = -7.5
     cvs[2, 1, 3, 0] = 2.0
-    assert nb.on_surface_tolerance2(cvs) == (1e-11 * 7.5) ** 2
-    assert nb.on_surface_tolerance2(np.zeros((2, 4, 3))) == 0.0
+    assert ns.on_surface_tolerance2(cvs) == (1e-11 * 7.5) ** 2
+    assert ns.on_surface_tolerance2(np.zeros((2, 4, 3))) == 0.0
     rng = np.random.default_rng(0)
     scales = np.concatenate([[0.0, 5e-324, 1e-310, 1e-300, 2.2e-151, 2.3e-151, 1.0, 1e160],
                              10.0 ** rng.uniform(-323, 160, 20000), 10.0 ** rng.uniform(-153, -149, 20000)])
     for s in scales:
         cv = np.array([[[s, 0.0, -0.5 * s]]])
-        ours = nb.on_surface_tolerance2(cv)
+        ours = ns.on_surface_tolerance2(cv)
         assert ours == (1e-11 * float(np.abs(cv).max(initial=0.0) + 1e-300)) ** 2
         assert ours == (1e-11 * max(float(cv.max(initial=0.0)), -float(cv.min(initial=0.0))) + 1e-300) ** 2
-        assert ours == nb.on_surface_tolerance2(-cv)
+        assert ours == ns.on_surface_tolerance2(-cv)
 
 
 @pytest.mark.parametrize("kind, cvs, ku, kv, du, dv, q", MISSES, ids=[m[0] for m in MISSES])
@@ -164,7 +165,7 @@ def test_bezier_pieces_trace_the_same_curve():
     for p in range(1, 5):
         points = rng.normal(size=(p + 1, 3))
         for split in (2, 4):
-            pieces = nb._bezier_pieces(p, split)
+            pieces = ns._bezier_pieces(p, split)
             for k in range(split):
                 np.testing.assert_allclose(bezier(pieces[k] @ points, t), bezier(points, (k + t) / split),
                                            atol=1e-13)
