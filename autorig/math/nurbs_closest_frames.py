@@ -10,11 +10,16 @@ bounds are those of the boxes' middles widened by what moving the CVs within the
 change. A cell no moving CV reaches keeps the constant surface's exact bounds, so queries
 there are settled by an O(1) check per query (the cells beyond a window ruled out wholesale
 by a per-cell distance, a few window cells checked per query); near the moving CVs the bounds
-widen with their motion and those queries (like every other left open) go to
-:class:`autorig.math.nurbs_search.SurfaceSearch`, from the same guess (its result kept where closer).
+widen with their motion, so the queries those leave open are checked once more on every cell,
+each moving cell the common bounds do not rule out with the exact bounds of the query's own
+frame (its Bézier net from that frame's CVs), and those still open on cells 4 times finer.
+The queries left after that go to :class:`autorig.math.nurbs_search.SurfaceSearch`, from the
+same guess (its result kept where closer).
 """
 
 from __future__ import annotations
+
+from math import comb
 
 import numpy as np
 
@@ -197,7 +202,9 @@ class RuledFrames:
 
     def sample_start(self, per_span: int, rows=None):
         """(m,) for queries ``rows`` (None: all, in order): the v of the nearest of
-        ``per_span`` samples per span (each sample's closest t in closed form) on its own frame."""
+        ``per_span`` samples per span (each sample's closest t in closed form) on its own frame,
+        moved to the lowest point of the parabola through its squared distance and its two
+        neighbours' (where it has two: Newton then starts closer, a step sooner done)."""
         vs = _sample_params(self.knots, self.p, per_span)                      # (K,)
         basis = basis_functions(vs, self.knots, self.p)                        # (K, n)
         cv = self.cv if rows is None else self.cv[rows]                        # (m, 2, n, 3)
@@ -212,7 +219,16 @@ class RuledFrames:
         wd *= 2.0
         wd -= t * dd
         wd *= t                                     # |w − tD|² = |w|² − t(2w·D − t|D|²)
-        return vs[np.argmin(np.einsum("kdm,kdm->km", w, w) - wd, axis=0)]
+        dist2 = np.einsum("kdm,kdm->km", w, w) - wd                            # (K, m)
+        near = np.argmin(dist2, axis=0)
+        k = np.clip(near, 1, len(vs) - 2)
+        f0, f1, f2 = (np.take_along_axis(dist2, (k + j)[None], axis=0)[0] for j in (-1, 0, 1))
+        d0, d2 = vs[k - 1] - vs[k], vs[k + 1] - vs[k]
+        g0, g2 = f0 - f1, f2 - f1                   # >= 0 where the middle one is the nearest
+        den = g0 * d2 - g2 * d0
+        inner = (near == k) & (den > 0.0)
+        vertex = vs[k] + 0.5 * (g0 * d2 * d2 - g2 * d0 * d0) / np.where(inner, den, 1.0)
+        return np.where(inner, np.clip(vertex, vs[k - 1], vs[k + 1]), vs[near])
 
 
 class _FrameCells:
@@ -227,16 +243,20 @@ class _FrameCells:
     the ceilings of |S_vv|, |D_v| and |D·S_v| up, the reach from those). CVs that do not
     move (δ = 0) leave their cells' bounds exact; only the cells a moving CV reaches widen.
     ``window``: how many cells either side of a result's cell are checked per query; the
-    cells beyond are ruled out wholesale from :attr:`beyond`.
+    cells beyond are ruled out wholesale from :attr:`beyond` (0: no windowed check, only
+    :meth:`_certify_exact`, as on the finer cells that retry what the exact bounds leave).
+    ``pieces``: the cells per span; ``box`` = (lo, hi) (2, n, 3) each: the CVs' box over the
+    frames when at hand (the finer cells take their coarser ones').
     """
 
-    def __init__(self, cv, q, knots, kv, p: int, window: int = 3):
+    def __init__(self, cv, q, knots, kv, p: int, window: int = 3, pieces: int = 8, box=None):
         self.q, self.window = q, window
-        pieces = 8 if p > 1 else 1
+        self.finer, self.source = None, (cv, knots, kv)          # the finer cells, built on first use
+        self.pieces = pieces = pieces if p > 1 else 1
         breaks = _sample_params(knots, p, pieces)
         m = _bezier_rows(kv, pieces)                                           # (C(p+1), n)
         c = len(breaks) - 1
-        lo, hi = cv.min(axis=0), cv.max(axis=0)                                # (2, n, 3)
+        self.box = lo, hi = (cv.min(axis=0), cv.max(axis=0)) if box is None else box     # (2, n, 3) each
         ref = 0.5 * (lo + hi)
         moved = 0.5 * np.sqrt(np.einsum("snd,snd->sn", hi - lo, hi - lo))      # (2, n): δ
         nets = (m @ np.concatenate([ref[0], ref[1]], axis=-1)).reshape(c, p + 1, 6)
@@ -244,8 +264,20 @@ class _FrameCells:
         k = np.asarray(knots, dtype=np.float64)
         kinks = inner[np.count_nonzero(k[None, :] == inner[:, None], axis=1) >= p] if len(inner) else inner
         self.cells = cells = _Cells(nets, breaks, p, kinks)
-        if np.any(moved > 0.0):
+        rows = m.reshape(c, p + 1, -1)
+        # the cells some moving CV reaches: their common bounds widen, so the queries those
+        # leave open get the exact bounds of their own frame (:meth:`_certify_exact`)
+        self.moving = np.flatnonzero((np.abs(rows) @ (moved[0] + moved[1])).max(axis=1) > 0.0)
+        if len(self.moving):
             _widen(cells, nets, m, moved, np.diff(breaks), p)
+            first = _span_polys(kv).first[np.arange(c) // pieces]                  # each cell's span's first CV
+            support = np.take_along_axis(rows, (first[:, None] + np.arange(p + 1))[:, None, :], axis=2)
+            self.support = np.ascontiguousarray(np.moveaxis(support, 0, -1))           # (p+1 points, p+1 CVs, C)
+            self.cv_flat, self.first, self.frame_size = cv.reshape(-1), first, 6 * cv.shape[-2]
+            j, side, d = np.meshgrid(np.arange(p + 1), np.arange(2), np.arange(3), indexing="ij")
+            self.offsets = ((side * cv.shape[-2] + j) * 3 + d).reshape(p + 1, 6)
+            self.p = p
+            self.mid_weights = np.array([comb(p, i) for i in range(p + 1)], dtype=np.float64) / 2.0 ** p
         # Roundoff allowance on distances (as in RuledClosest): 1e-12 of the coordinate scale.
         extent = max(float(hi.max()), -float(lo.min()))                        # max |CV coordinate|
         scale = np.sqrt(float(np.einsum("nd,nd->n", q, q).max(initial=0.0)) + 3.0 * extent ** 2)
@@ -258,11 +290,13 @@ class _FrameCells:
         # beyond[c]: a lower bound on the distance from cell c's strip to any cell more than
         # ``window`` cells away (their mid segments' distance less both ρ): a query whose
         # result lies in cell c at distance d has those cells at d' >= beyond[c] − d.
-        gap = _segment_distance(cells.a_mid[:, None], d_mid[:, None], cells.a_mid[None], d_mid[None])
-        gap -= cells.rho[:, None] + cells.rho[None] + self.pad
-        idx = np.arange(c)
-        far = np.abs(idx[:, None] - idx[None]) > window
-        self.beyond = np.where(far, gap, np.inf).min(axis=1, initial=np.inf)
+        self.beyond = None
+        if window:
+            gap = _segment_distance(cells.a_mid[:, None], d_mid[:, None], cells.a_mid[None], d_mid[None])
+            gap -= cells.rho[:, None] + cells.rho[None] + self.pad
+            idx = np.arange(c)
+            far = np.abs(idx[:, None] - idx[None]) > window
+            self.beyond = np.where(far, gap, np.inf).min(axis=1, initial=np.inf)
 
     def cell_of(self, v):
         """(m,) the cell holding each v (the right one on a break)."""
@@ -279,7 +313,9 @@ class _FrameCells:
         the near cells must be one run holding c* inside one C¹ piece, each with its
         residual bound |q − mid segment| + ρ below its reach (F convex there): F is then
         convex on the run, so the local minimum is its only one, and every other cell is
-        no nearer (as in RuledClosest.certify, on the frames' common bounds)."""
+        no nearer (as in RuledClosest.certify, on the frames' common bounds). The queries
+        this leaves open, when some CV moves, get :meth:`_certify_exact` (each moving cell on
+        its own frame), and those still open the same on cells 4 times finer (:attr:`finer`)."""
         cells, pad = self.cells, self.pad
         home = self.cell_of(v)
         d_up = np.sqrt(f) * (1.0 + 1e-12) + pad                                # d, rounded up
@@ -304,7 +340,69 @@ class _FrameCells:
                 good &= ~near | (convex & (at[9] == piece) & ~gap)
                 gap |= ~near
         ok[k] = good
+        if len(self.moving) and not ok.all():       # the moving cells' bounds, exact on each query's own frame
+            k = np.flatnonzero(~ok)
+            d_up = np.sqrt(f[k]) * (1.0 + 1e-12) + pad
+            rows_k = k if rows is None else rows[k]
+            ok[k] = good = self._certify_exact(rows_k, self.cell_of(v[k]), d_up)
+            if self.p > 1 and not good.all():          # the rest on cells 4 times finer
+                if self.finer is None:
+                    cv, knots, kv = self.source
+                    self.finer = _FrameCells(cv, self.q, knots, kv, self.p, window=0, pieces=4 * self.pieces,
+                                             box=self.box)
+                j = np.flatnonzero(~good)
+                ok[k[j]] = self.finer._certify_exact(rows_k[j], self.finer.cell_of(v[k[j]]), d_up[j])
         return ok
+
+    def _certify_exact(self, rows, home, d_up):
+        """(m,) bool: :meth:`certify` for queries ``rows`` (m,) whose result lies in cell
+        ``home`` (m,) at a distance below ``d_up`` (m,), on every cell at once, each moving
+        cell with the bounds of the query's own frame (its Bézier net from the frame's CVs,
+        :meth:`_frame_nets`) where the common ones do not rule it out already."""
+        cells, pad = self.cells, self.pad
+        qt = self.q[rows].T[:, :, None]                                        # (3, m, 1)
+        low = self._mid_distance(qt, self.table[:, None, :])                   # (m, C)
+        rho = np.broadcast_to(cells.rho, low.shape).copy()
+        reach = np.broadcast_to(cells.reach, low.shape).copy()
+        c = low.shape[1]
+        is_home = np.arange(c) == home[:, None]
+        mov = self.moving
+        i, j = np.nonzero((low[:, mov] - rho[:, mov] < d_up[:, None]) | is_home[:, mov])
+        j = mov[j]
+        if len(i):
+            nets = self._frame_nets(rows[i], j)                                         # (K, p+1, 6)
+            low[i, j], rho[i, j] = self._net_distance(qt[:, i, 0], nets)
+            k = np.flatnonzero((low[i, j] - rho[i, j] < d_up[i]) | is_home[i, j])     # near on the exact bounds
+            # (each cell in its own parameter, width 1: F's convexity, hence the reach, does not
+            # depend on the parameter's scale)
+            reach[i[k], j[k]] = _Cells(nets[k], np.arange(len(k) + 1.0), self.p, np.empty(0)).reach
+        near = (low - rho < d_up[:, None]) | is_home
+        convex = low * (1.0 + 1e-12) + pad + rho < reach
+        # the near cells: one run holding home, in one C¹ piece, F convex on each
+        first = np.argmax(near, axis=1)
+        last = c - 1 - np.argmax(near[:, ::-1], axis=1)
+        run = np.count_nonzero(near, axis=1) == last - first + 1
+        piece = cells.piece
+        return run & (piece[first] == piece[last]) & np.all(convex | ~near, axis=1)
+
+    def _frame_nets(self, rows, cell):
+        """(K, p+1, 6) the Bézier nets (A's then B's coordinates) of cells ``cell`` (K,) on
+        the frames of queries ``rows`` (K,), from each frame's own CVs."""
+        start = rows * self.frame_size + self.first[cell] * 3
+        pts = np.take(self.cv_flat, self.offsets[:, :, None] + start)                  # (CV, 6, K)
+        return np.einsum("ijk,jdk->kid", np.take(self.support, cell, axis=2), pts)
+
+    def _net_distance(self, qt, nets):
+        """(|q − mid segment|, ρ) (K,) each for queries qt (3, K) and nets (K, p+1, 6), the
+        mid segment and ρ as :class:`_Cells` has them (its rows' points at the cell's middle;
+        every net point within ρ of its row's)."""
+        mid = np.einsum("i,kid->kd", self.mid_weights, nets)                            # (K, 6)
+        off = nets - mid[:, None]
+        rho = np.sqrt(np.maximum(np.einsum("kid,kid->ki", off[..., :3], off[..., :3]),
+                                 np.einsum("kid,kid->ki", off[..., 3:], off[..., 3:])).max(axis=1))
+        d = mid[:, 3:] - mid[:, :3]
+        at = np.concatenate([mid[:, :3].T, d.T, 1.0 / np.maximum(np.einsum("kd,kd->k", d, d), 1e-300)[None]])
+        return self._mid_distance(qt, at), rho
 
     @staticmethod
     def _mid_distance(qt, at):
@@ -415,7 +513,7 @@ def solve_ruled_frames(cv, q, knots_u, knots_v, degree_u: int, degree_v: int, di
         check = np.flatnonzero(out[4] & ~on)
         if len(check):
             if not cells:
-                cells.append(_FrameCells(rows_cv, q, knots, frames.kv, frames.p))
+                cells.append(_FrameCells(frames.cv, q, knots, frames.kv, frames.p))
             on[check] = cells[0].certify(check if rows is None else rows[check], out[1][check], out[3][check])
         return on
 

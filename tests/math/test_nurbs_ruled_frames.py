@@ -382,3 +382,84 @@ def test_the_general_fallback_keeps_the_closer_result(with_guess):
     np.testing.assert_array_equal(v[odd], gv[odd])
     np.testing.assert_array_equal(pos[odd], gpos[odd])
     np.testing.assert_array_equal(f[odd], gf[odd])
+
+
+@pytest.mark.parametrize("make", [_ribbon, _transposed, _u_shape, _crossing])
+def test_frame_nets_are_each_frames_own_bezier_nets(make):
+    """The moving cells' nets of :meth:`_FrameCells._frame_nets`, per query on its own frame,
+    equal the Bézier rows of the cells applied to that frame's CVs, and hold its surface:
+    each row's points at the cell's parameters lie within ρ (from ``_net_distance``'s own ρ
+    and mid segment) of the mid segment at the same t."""
+    anim, ku, kv, du, dv = _end_moving(make, frames=6, scale=0.5)
+    rng = np.random.default_rng(3)
+    frames = rng.integers(0, 6, 40)
+    q = rng.normal(size=(40, 3))
+    search, knots, degree, linear = _frames_search(anim, frames, q, make)
+    fc = ncf._FrameCells(search.cv, q, knots, search.kv, degree)
+    assert len(fc.moving) and len(fc.moving) < len(fc.cells.rho)
+    cell = fc.moving[rng.integers(0, len(fc.moving), 40)]
+    rows = np.arange(40)
+    nets = fc._frame_nets(rows, cell)
+    pieces = 8 if degree > 1 else 1
+    bez = ns._bezier_rows(search.kv, pieces).reshape(len(fc.cells.rho), degree + 1, -1)
+    for k in range(40):
+        cv = search.cv[k]                                                            # (2, n, 3)
+        np.testing.assert_allclose(nets[k, :, :3], bez[cell[k]] @ cv[0], atol=1e-12)
+        np.testing.assert_allclose(nets[k, :, 3:], bez[cell[k]] @ cv[1], atol=1e-12)
+    low, rho = fc._net_distance(q.T, nets)
+    b = fc.cells.breaks
+    ts = np.linspace(0, 1, 11)
+    for k in range(40):
+        vs = np.linspace(b[cell[k]], b[cell[k] + 1], 21)
+        a = nb.curve_point(search.cv[k, 0], knots, degree, vs)
+        bb = nb.curve_point(search.cv[k, 1], knots, degree, vs)
+        mid = np.einsum("i,id->d", fc.mid_weights, nets[k])
+        pts = a[None] + ts[:, None, None] * (bb - a)[None]                           # (11, 21, 3)
+        seg = mid[:3] + ts[:, None, None] * (mid[3:] - mid[:3])
+        assert np.all(np.linalg.norm(pts - seg, axis=-1) <= rho[k] * (1 + 1e-9) + 1e-12)
+        # |q − mid segment| against dense sampling of the segment
+        dense = mid[:3] + np.linspace(0, 1, 2001)[:, None] * (mid[3:] - mid[:3])
+        assert abs(np.linalg.norm(dense - q[k], axis=-1).min() - low[k]) < 1e-3 * (1 + low[k])
+
+
+@pytest.mark.parametrize("make", [_ribbon, _transposed, _crossing])
+def test_exact_frame_bounds_certify_where_the_common_ones_cannot(make):
+    """The end moving far on every frame (the common bounds of its cells widened past use):
+    queries by the moving span (near it, and farther off where Newton from poor starts stops
+    at local minima) are certified on their own frame's exact bounds, never farther than
+    per-frame brute force, and most of those the common bounds leave open are certified
+    (the exact stage decides)."""
+    anim, ku, kv, du, dv = _end_moving(make, frames=6, scale=0.8)
+    rng = np.random.default_rng(21)
+    n = 240
+    frames = np.repeat(np.arange(6), n // 6)
+    (ulo, uhi), (vlo, vhi) = nb.knot_domain(ku, du), nb.knot_domain(kv, dv)
+    u, v = rng.uniform(ulo, uhi, n), rng.uniform(vlo, vhi, n)
+    linear = 0 if du == 1 and make()[0].shape[0] == 2 else 1
+    if linear == 0:
+        v = rng.uniform(vlo + 0.75 * (vhi - vlo), vhi, n)             # near the moving end
+    else:
+        u = rng.uniform(ulo + 0.75 * (uhi - ulo), uhi, n)
+    noise = np.where(np.arange(n) % 2 == 0, 0.05, 0.6)[:, None]        # near it, and off it (local minima)
+    q = nb.surface_point(anim[frames], ku, kv, du, dv, u, v) + noise * rng.normal(size=(n, 3))
+    search, knots, degree, _ = _frames_search(anim, frames, q, make)
+    fc = ncf._FrameCells(search.cv, q, knots, search.kv, degree)
+    brute = np.concatenate([_brute_frame(anim[k], ku, kv, du, dv, q[frames == k]) for k in range(6)])
+    lo, hi = nb.knot_domain(knots, degree)
+    wrong = 0
+    for start in (rng.uniform(lo, hi, n), np.full(n, lo), np.full(n, hi)):     # local minima too
+        t, w, pos, f, conv, s_t, s_w = search.newton(start, local=True)
+        ok = conv & fc.certify(None, w, f)
+        assert np.all(np.sqrt(f[ok]) <= brute[ok] + 1e-9)
+        wrong += np.count_nonzero(conv & (np.sqrt(f) > brute + 1e-6))
+    assert wrong > 0                                                   # (some to refuse)
+    t, w, pos, f, conv, s_t, s_w = search.newton(search.sample_start(4), local=True)
+    ok = conv & fc.certify(None, w, f)
+    assert np.all(np.sqrt(f[ok]) <= brute[ok] + 1e-9)
+    moving, fc.moving = fc.moving, fc.moving[:0]                       # the common bounds alone
+    common = conv & fc.certify(None, w, f)
+    fc.moving = moving
+    assert np.all(ok[common])
+    left = conv & ~common & (noise[:, 0] < 0.1)                        # near the surface
+    assert np.count_nonzero(left) > n / 8
+    assert np.count_nonzero(ok & left) > 0.5 * np.count_nonzero(left)
