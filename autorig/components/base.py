@@ -233,11 +233,13 @@ class BuildContext:
         parent = self.parent_of(joint)
         return parent if parent is not None else self.world
 
-    def place(self, node: str, world: np.ndarray) -> None:
-        """Set a transform's translate/rotate/scale so its world matrix is ``world`` (4, 4) at rest,
-        given whatever its parentMatrix is now."""
-        parent = np.asarray(self.graph.get_attr(f"{node}.parentMatrix"))
-        local = affine_inverse(parent) @ world
+    def place(self, node: str, world: np.ndarray, parent_world: np.ndarray | None = None) -> None:
+        """Set a transform's translate/rotate/scale (in its own rotate order) so its world matrix is
+        ``world`` (4, 4) at rest, under ``parent_world`` (4, 4) if given (a parent's rest world,
+        :meth:`rest_world`), else whatever its parentMatrix is now."""
+        if parent_world is None:
+            parent_world = np.asarray(self.graph.get_attr(f"{node}.parentMatrix"))
+        local = affine_inverse(parent_world) @ world
         d = decompose(local)
         order = self.graph.get_attr(f"{node}.rotateOrder")
         self.graph.set_attr(f"{node}.translate", d.translate)

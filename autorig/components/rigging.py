@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from autorig.components.base import BuildContext, exact_unit_scale, make_joint
+from autorig.components.base import BuildContext, make_joint
 from autorig.errors import SpecError
 from autorig.graph.nodes.constraints import blend_rotations, rotation_offset
 from autorig.math import (
@@ -63,18 +63,12 @@ def _order_name(order) -> str:
 
 
 def transform(ctx: BuildContext, name: str, world: np.ndarray, parent: str | None = None) -> str:
-    """A helper transform under ``parent`` (or the world), placed at ``world`` (4, 4) at rest."""
-    from autorig.math import decompose, matrix_to_euler
-
+    """A helper transform under ``parent`` (or the world), placed at ``world`` (4, 4) at rest (under
+    the parent's rest world: a deform joint's is the spec's, :meth:`BuildContext.rest_world`)."""
     node = ctx.node("transform", name)
-    parent_world = np.eye(4)
     if parent is not None:
         ctx.graph.parent(node, parent)
-        parent_world = ctx.rest_world(parent)
-    local = decompose(affine_inverse(parent_world) @ np.asarray(world, float))
-    ctx.set(f"{node}.translate", local.translate)
-    ctx.set(f"{node}.rotate", np.rad2deg(matrix_to_euler(local.rotation, "xyz")))
-    ctx.set(f"{node}.scale", exact_unit_scale(local.scale))
+    ctx.place(node, np.asarray(world, float), None if parent is None else ctx.rest_world(parent))
     return node
 
 

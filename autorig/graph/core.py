@@ -27,6 +27,7 @@ from typing import Any, Iterable, Mapping
 import numpy as np
 
 from autorig.errors import GraphError, did_you_mean
+from autorig.graph.data import MeshData, NurbsCurveData, NurbsSurfaceData
 from autorig.graph.node import Attr, Inputs, NodeType, TypeInfo, build_type_info, node_type
 from autorig.graph.plugs import PlugRef, resolve_attr_path, split_plug
 
@@ -175,10 +176,40 @@ def _to_user(ref: PlugRef, value: Any) -> Any:
     return value
 
 
+def _user_view(ref: PlugRef, value: Any) -> Any:
+    """:func:`_to_user` of a value that may be the graph's own memory (a cached output, a stored
+    input): an array comes read-only, so that writing into a result cannot change the graph."""
+    value = _to_user(ref, value)
+    return _read_only(value) if isinstance(value, np.ndarray) else value
+
+
+def _read_only(a: np.ndarray) -> np.ndarray:
+    """``a`` itself if it is read-only already, else a read-only view of it (no copy)."""
+    if not a.flags.writeable:
+        return a
+    view = a.view()
+    view.setflags(write=False)
+    return view
+
+
 def _own_copy(a: np.ndarray) -> np.ndarray:
     """A C-contiguous copy of ``a`` in memory of its own: as small as its data (a column view of a
     large table would otherwise keep the whole table's span alive)."""
     return np.array(a, order="C")
+
+
+def _owned_geometry(data: NurbsCurveData | NurbsSurfaceData | MeshData):
+    """``data`` with its arrays copied (:func:`_own_copy`, once each) and read-only: a curve, surface
+    or mesh keeps the arrays it was made from (``NurbsCurveData.uniform(cvs)`` keeps ``cvs``), so
+    the graph stores this, which neither the caller nor a reader can change. Nothing cached on
+    ``data`` (arc-length tables, search grids) comes along: it could be changed as well."""
+    arrays = {}
+    for f in dataclasses.fields(data):
+        a = getattr(data, f.name)
+        if isinstance(a, np.ndarray):
+            arrays[f.name] = a = _own_copy(a)
+            a.setflags(write=False)
+    return dataclasses.replace(data, **arrays)
 
 
 class Graph:
@@ -295,7 +326,8 @@ class Graph:
 
     # ------------------------------------------------------------------ values
     def set_attr(self, plug: str, value: Any) -> None:
-        """Set an input plug. Angles in degrees; arrays with a leading frame axis animate it."""
+        """Set an input plug. Angles in degrees; arrays with a leading frame axis animate it. The
+        graph keeps a copy of any array (or curve, surface or mesh) the caller still holds."""
         ref = self._plug(plug)
         node = self._nodes[ref.node]
         if ref.output:
@@ -315,11 +347,15 @@ class Graph:
             new[..., ref.comp] = comp_value
             stored = new
         else:
+            if hasattr(value, "__array__") and not isinstance(value, (np.ndarray, np.generic)):
+                value = np.asarray(value)  # an array-like's own array, which np.asarray may hand over as it is
             stored = leaf.coerce(value, plug=str(ref), degrees=True)
             if isinstance(stored, np.ndarray) and (stored is value or stored.base is not None):
                 # the caller's memory (its array, or a view of it): copied once, so that changing it
                 # afterwards cannot change the graph
                 stored = _own_copy(stored)
+            elif isinstance(stored, (NurbsCurveData, NurbsSurfaceData, MeshData)):
+                stored = _owned_geometry(stored)
         node.values[ref.key] = stored
         was_animated = ref.key in node.animated
         if _is_framed(stored, _base_ndim(leaf)) or getattr(stored, "frames", None) is not None:
@@ -334,9 +370,10 @@ class Graph:
         node.impl.attribute_changed(self, ref.node, ref.top)
 
     def get_attr(self, plug: str) -> Any:
-        """Read any plug, computing what is dirty upstream. Angles come back in degrees."""
+        """Read any plug, computing what is dirty upstream. Angles come back in degrees; an array
+        comes read-only (it may be the graph's own value: copy it to change it)."""
         ref = self._plug(plug)
-        return _to_user(ref, self._value(ref))
+        return _user_view(ref, self._value(ref))
 
     def _value(self, ref: PlugRef) -> Any:
         """Internal (radian) value of a plug in the lazy single-pose state."""
@@ -856,7 +893,8 @@ class Graph:
 
         ``inputs`` maps unconnected input plugs to values (degrees for angles); an array with a
         leading frame axis animates the plug. Returns plug -> array with frames first,
-        ``(F, *shape)``, or the single-pose value when nothing is animated.
+        ``(F, *shape)``, made for the caller, or the single-pose value when nothing is animated
+        (read-only, as ``get_attr``'s).
         """
         refs = [self._plug(p) for p in plugs]
         overrides, framed_overrides, frames = self._evaluation_inputs(inputs or {})
@@ -877,7 +915,7 @@ class Graph:
 
         if frames is None:
             ctx = _Context(const_ctx.values, fallback=fallback, overrides=overrides)
-            return {str(r): _to_user(r, self._read(r, ctx)) for r in refs}
+            return {str(r): _user_view(r, self._read(r, ctx)) for r in refs}
 
         consumers = dict(plan.consumers)
         wanted_by_task: dict[Task, list[PlugRef]] = {}

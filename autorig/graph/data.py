@@ -405,7 +405,7 @@ class MeshData:
             raise GraphError(f"mesh faces must be a non-empty (T, 3) integer array (triangles), got {f.shape}")
         if f.min() < 0 or f.max() >= v.shape[-2]:
             raise GraphError(f"mesh faces index vertices 0..{v.shape[-2] - 1}; found {f.min()}..{f.max()}")
-        object.__setattr__(self, "faces", f.astype(np.int64))
+        object.__setattr__(self, "faces", f.astype(np.int64, copy=False))
         if self.uvs is not None:
             uv = np.asarray(self.uvs, dtype=np.float64)
             if uv.shape != (v.shape[-2], 2):

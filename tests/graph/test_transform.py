@@ -402,8 +402,9 @@ def test_children_share_their_parents_world_inverse():
     for p, v in inputs.items():
         g.set_attr(p, v[0])
     b_inverse = g.get_attr("b.worldInverseMatrix")
-    assert g.get_attr("c1.parentInverseMatrix") is b_inverse
-    assert g.get_attr("c2.parentInverseMatrix") is b_inverse
+    # the same memory (get_attr returns a read-only view of it, a new array object each read)
+    assert np.shares_memory(g.get_attr("c1.parentInverseMatrix"), b_inverse)
+    assert np.shares_memory(g.get_attr("c2.parentInverseMatrix"), b_inverse)
     np.testing.assert_allclose(b_inverse @ g.get_attr("b.worldMatrix"), np.eye(4), atol=1e-12)
 
 
