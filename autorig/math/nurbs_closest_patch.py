@@ -5,18 +5,17 @@ global minima of ``f(u, v) = |S(u, v) − q|²`` for all queries at once, withou
 search's sampling and restarts.
 
 Evaluation: S is one polynomial per patch (pair of spans); its power coefficients in the
-patch's local parameters come once from the span polynomials (:func:`nurbs._span_polys`).
-The queries are kept grouped by patch, so each patch's queries are one contiguous slice: the
-v-pass is three small matrix products against the powers of t_v, the u-pass a few
-elementwise products (S and its partials up to order 2).
+patch's local parameters come once from the span polynomials (:func:`nurbs._span_polys`), and
+with them the coefficients of S and its partials up to order 2 on the monomials t_u^k t_v^l.
+The queries are kept grouped by patch, so each patch's queries are one contiguous slice, and
+an evaluation is the monomials of their local parameters and one matrix product per patch.
 
 Start (no evaluation): the nearest of a coarse grid of samples (the centres of each span cut
-in 2 both ways) and one projected Newton step on its known partials; then the fine sample
-(each span cut in 16) nearest the point that predicts, and Newton steps on that sample's
-second-order Taylor expansion. Newton proper then needs about two evaluations: it keeps the
-parameters in the domain (a coordinate held on a bound takes a 1-D step in the other),
-halves steps that would increase f, and takes a converged step (below 1e-6 of the domain)
-on the second-order Taylor expansion at hand.
+in 3 both ways; all squared distances as one matrix product). Newton takes its first step on
+that sample's known partials and then about three evaluations: it keeps the parameters in the
+domain (a coordinate held on a bound takes a 1-D step in the other), halves steps that would
+increase f, and takes a converged step (below 1e-6 of the domain) on the second-order Taylor
+expansion at hand; the queries still iterating are regrouped by patch where a step leaves one.
 
 Certificate (global minimum, no sampling), per box of query space rather than per query:
 the queries are binned into a grid (edge half a certificate cell's size) and each grid
@@ -49,7 +48,7 @@ domain edge) would lose both neighbouring cells, and convexity on R_b says nothi
 from __future__ import annotations
 
 from functools import lru_cache
-from math import comb
+from math import comb, perm
 
 import numpy as np
 
@@ -143,12 +142,10 @@ class PatchClosest:
 
     ``cv`` (n_u, n_v, 3), Maya knots and degrees (>= 2 each)."""
 
-    #: cells per span and direction: the coarse start samples, the fine ones, the certificate's
-    START_PIECES, FINE_PIECES, CERT_PIECES = 2, 16, 2
+    #: cells per span and direction: the start samples, the certificate's
+    START_PIECES, CERT_PIECES = 3, 2
     #: halvings of a certificate cell where the corner test does not settle it whole
     DEPTH = 3
-    #: Newton steps of the start on the fine sample's second-order expansion
-    MODEL_STEPS = 2
     #: box edges tried (half a certificate cell's extent, then halved), before each query's own
     BOX_LEVELS = 2
 
@@ -160,36 +157,51 @@ class PatchClosest:
         self.bu, self.bv, self.ihu, self.ihv = su.breaks, sv.breaks, su.inv_h, sv.inv_h
         self.ulo, self.uhi, self.vlo, self.vhi = ku.lo, ku.hi, kv.lo, kv.hi
         self.n_v = len(sv.inv_h)
-        # Power coefficients of every patch in its local parameters (CVs block by span pair).
-        iu = su.first[:, None] + np.arange(self.pu + 1)
-        iv = sv.first[:, None] + np.arange(self.pv + 1)
-        block = cv[iu[:, None, :, None], iv[None, :, None, :]]                   # (Su, Sv, p_u+1, p_v+1, 3)
-        coef = np.einsum("ska,tlb,stabd->stkdl", su.coeff, sv.coeff, block)     # (Su, Sv, k, d, l)
-        coef = coef.reshape(-1, 3 * (self.pu + 1), self.pv + 1)                 # (patches, (k, d), l)
-        # Per patch the v-pass matrices M_b (b = 0, 1, 2): Σ_l M_b[:, l] t_v^l is the b-th
-        # v-derivative (global parameter) of every u-power's coefficient: ((k, d), p_v+1−b) each.
-        h_v = np.tile(sv.inv_h, len(su.inv_h))[:, None, None]
-        self.v_mats = []
-        for b in range(3):
-            scale = np.array([float(np.prod(np.arange(l + 1, l + b + 1))) for l in range(self.pv + 1 - b)])
-            self.v_mats.append(np.ascontiguousarray(coef[:, :, b:] * scale * h_v ** b))
-        self.h_u = np.repeat(su.inv_h, len(sv.inv_h))                           # (patches,) 1/h_u
-        self.n_patch = len(coef)
+        self.n_patch = len(su.inv_h) * self.n_v
+        self.monomial_rows = self._monomial_rows(su, sv)
+        # each patch's parameter rectangle, patch by patch (u-major): (patches,) each
+        self.patch_u0, self.patch_v0 = np.repeat(self.bu[:-1], self.n_v), np.tile(self.bv[:-1], len(su.inv_h))
+        self.patch_u1, self.patch_v1 = np.repeat(self.bu[1:], self.n_v), np.tile(self.bv[1:], len(su.inv_h))
+        self.patch_hu, self.patch_hv = np.repeat(self.ihu, self.n_v), np.tile(self.ihv, len(su.inv_h))
         self.cv_scale = float(np.abs(cv).max(initial=0.0))
         self.on_surface2 = on_surface_tolerance2(cv)
         self.creased = _creased(knots_u, self.pu) or _creased(knots_v, self.pv)    # (certifies nothing then)
-        self.coarse = self._samples(self.START_PIECES)
-        self.fine = self._samples(self.FINE_PIECES)
+        self._start_samples()
         self._certificate_cells(ku, kv)
 
-    def _samples(self, pieces):
-        """Samples at the centres of each span cut into ``pieces`` both ways: (u (K,), v (K,),
-        evaluation (18, K), cell breaks in u and in v)."""
-        bu = _sample_params(self.knots_u, self.pu, pieces)
-        bv = _sample_params(self.knots_v, self.pv, pieces)
+    def _monomial_rows(self, su, sv):
+        """(patches, 18, (p_u+1)(p_v+1)): per patch the rows of S and its partials (the order of
+        ``_S`` …, global parameters) as combinations of the monomials t_u^k t_v^l of its local
+        parameters (k-major): an evaluation is one matrix product against those monomials."""
+        pu, pv = self.pu, self.pv
+        iu = su.first[:, None] + np.arange(pu + 1)
+        iv = sv.first[:, None] + np.arange(pv + 1)
+        block = self.cv[iu[:, None, :, None], iv[None, :, None, :]]              # (Su, Sv, p_u+1, p_v+1, 3)
+        coef = np.einsum("ska,tlb,stabd->stdkl", su.coeff, sv.coeff, block)     # power coefficients
+        h_u, h_v = su.inv_h[:, None, None, None, None], sv.inv_h[None, :, None, None, None]   # local → global
+        rows = np.zeros(coef.shape[:2] + (6, 3, pu + 1, pv + 1))
+        for i, (a, b) in enumerate(((0, 0), (0, 1), (0, 2), (1, 0), (1, 1), (2, 0))):   # (the rows' order)
+            # ∂^a/∂t_u^a ∂^b/∂t_v^b t_u^k t_v^l = k!/(k−a)! · l!/(l−b)! · t_u^(k−a) t_v^(l−b)
+            fu = np.array([float(perm(k, a)) for k in range(a, pu + 1)])[:, None]
+            fv = np.array([float(perm(l, b)) for l in range(b, pv + 1)])
+            rows[:, :, i, :, :pu + 1 - a, :pv + 1 - b] = coef[..., a:, b:] * (fu * fv) * (h_u ** a * h_v ** b)
+        return rows.reshape(self.n_patch, 18, (pu + 1) * (pv + 1))
+
+    def _start_samples(self):
+        """The start's samples: the centres of each span cut into ``START_PIECES`` both ways,
+        their parameters (K,) each, evaluations (18, K) and the rows (K, 5) that give their
+        squared distances to queries as one matrix product (:meth:`_nearest_sample`)."""
+        bu = _sample_params(self.knots_u, self.pu, self.START_PIECES)
+        bv = _sample_params(self.knots_v, self.pv, self.START_PIECES)
         uc, vc = 0.5 * (bu[:-1] + bu[1:]), 0.5 * (bv[:-1] + bv[1:])
-        u, v = np.repeat(uc, len(vc)), np.tile(vc, len(uc))
-        return u, v, self.evaluate(u, v), bu, bv
+        self.sample_u, self.sample_v = np.repeat(uc, len(vc)), np.tile(vc, len(uc))
+        self.sample_e = self.evaluate(self.sample_u, self.sample_v)
+        s = self.sample_e[_S]
+        # |S_k − q|² = |S_k|² − 2 S_k·q + |q|²: against the rows (q, 1, |q|²) of the queries
+        self.sample_rows = np.concatenate([-2.0 * s.T, components_dot(s, s)[:, None], np.ones((len(uc) * len(vc), 1))],
+                                          axis=1)
+        k = len(self.sample_u)
+        self.sample_bits = max(int(k - 1).bit_length(), 1)
 
     def _certificate_cells(self, ku, kv):
         """The certificate's cells (u-major): their index in u and v, the bounding boxes of their
@@ -204,6 +216,8 @@ class PatchClosest:
         m = _bezier_cell_rows(ku, pieces, kv, pieces)
         nets = (m @ self.cv.reshape(-1, 3)).reshape(-1, pu + 1, pv + 1, 3)       # (C, p_u+1, p_v+1, 3)
         self.cert_lo, self.cert_hi = nets.min(axis=(1, 2)), nets.max(axis=(1, 2))   # (C, 3)
+        # the first box edge: half a cell's mean extent
+        self.box_edge = 0.5 * float(np.mean(np.max(self.cert_hi - self.cert_lo, axis=1))) + 1e-300
         # partials' nets in the cell's own parameters (a positive rescaling keeps definiteness)
         n_u, n_v = pu * np.diff(nets, axis=1), pv * np.diff(nets, axis=2)
         n_uu, n_vv = (pu - 1) * np.diff(n_u, axis=1), (pv - 1) * np.diff(n_v, axis=2)
@@ -242,84 +256,98 @@ class PatchClosest:
     def evaluate(self, u, v):
         """(18, n) S, S_v, S_vv, S_u, S_uv, S_uu (coordinate rows; see ``_S`` …) at clamped
         (u, v) (n,): patch by patch, each patch's parameters one slice where they come grouped
-        by patch (the searches keep them so), else gathered."""
+        by patch, else gathered."""
         patch, iu, iv, tu, tv = self._patch_of(u, v)
         out = np.empty((18, len(u)))
         if self.n_patch == 1:
-            self._evaluate_patch(0, iu, iv, tu, tv, out)
+            self._evaluate_patch(0, tu, tv, out)
             return out
         if len(u) < 2 or bool(np.all(patch[1:] >= patch[:-1])):
             ends = np.searchsorted(patch, np.arange(self.n_patch + 1))
             for p in np.flatnonzero(np.diff(ends)):
                 at = slice(ends[p], ends[p + 1])
-                self._evaluate_patch(p, iu[at], iv[at], tu[at], tv[at], out[:, at])
+                self._evaluate_patch(p, tu[at], tv[at], out[:, at])
             return out
         for p in np.flatnonzero(np.bincount(patch, minlength=self.n_patch)):
             sel = np.flatnonzero(patch == p)
             part = np.empty((18, len(sel)))
-            self._evaluate_patch(p, iu[sel], iv[sel], tu[sel], tv[sel], part)
+            self._evaluate_patch(p, tu[sel], tv[sel], part)
             out[:, sel] = part
         return out
 
-    def _evaluate_patch(self, p, iu, iv, tu, tv, out):
-        """Fill ``out`` (18, n) for parameters of patch ``p`` (span indices iu, iv and local
-        parameters tu, tv (n,)): the v-pass as three small matrix products against the powers
-        of t_v, then the u-pass on their rows (``Σ_k w_k t_u^k`` and its u-derivatives)."""
-        pu, pv, n = self.pu, self.pv, len(tu)
-        powers = np.empty((max(pu, pv) + 1, n))
-        powers[0] = 1.0
-        powers[1] = tv
-        for k in range(2, pv + 1):
-            np.multiply(powers[k - 1], tv, out=powers[k])
-        w = np.empty((3, 3 * (pu + 1), n))                                      # (b, (k, d), n)
-        for b in range(3):
-            np.matmul(self.v_mats[b][p], powers[:pv + 1 - b], out=w[b])
-        w = w.reshape(3, pu + 1, 3, n)
-        powers[1] = tu
-        for k in range(2, pu + 1):
-            np.multiply(powers[k - 1], tu, out=powers[k])
-        h = self.h_u[p]
-        val = out[0:9].reshape(3, 3, n)                                          # S, S_v, S_vv
-        np.multiply(w[:, 1], powers[1], out=val)
-        val += w[:, 0]
-        d1 = out[9:15].reshape(2, 3, n)                                          # S_u, S_uv
-        np.multiply(w[:2, 1], h, out=d1)
-        d2 = out[15:18]                                                          # S_uu
-        np.multiply(w[0, 2], 2.0 * h * h, out=d2)
-        tmp = np.empty((3, 3, n))                 # (one scratch array for the products)
-        for k in range(2, pu + 1):
-            np.multiply(w[:, k], powers[k], out=tmp)
-            val += tmp
-            np.multiply(w[:2, k], powers[k - 1] * (k * h), out=tmp[:2])
-            d1 += tmp[:2]
-            if k > 2:
-                np.multiply(w[0, k], powers[k - 2] * (k * (k - 1) * h * h), out=tmp[0])
-                d2 += tmp[0]
+    def _evaluate_grouped(self, u, v, ends):
+        """:meth:`evaluate` for parameters (n,) grouped by patch, patch p's at ``ends[p]:ends[p+1]``
+        (:meth:`_group`)."""
+        out = np.empty((18, len(u)))
+        for p in np.flatnonzero(np.diff(ends)):
+            at = slice(ends[p], ends[p + 1])
+            tu = (u[at] - self.patch_u0[p]) * self.patch_hu[p]
+            tv = (v[at] - self.patch_v0[p]) * self.patch_hv[p]
+            self._evaluate_patch(p, tu, tv, out[:, at])
+        return out
+
+    def _evaluate_patch(self, p, tu, tv, out):
+        """Fill ``out`` (18, n) for local parameters tu, tv (n,) of patch ``p``: the monomials
+        t_u^k t_v^l, then one matrix product (:meth:`_monomial_rows`)."""
+        n = len(tu)
+        pw_u, pw_v = np.empty((self.pu + 1, 1, n)), np.empty((1, self.pv + 1, n))
+        for pw, t, deg in ((pw_u[:, 0], tu, self.pu), (pw_v[0], tv, self.pv)):
+            pw[0] = 1.0
+            pw[1] = t
+            for k in range(2, deg + 1):
+                np.multiply(pw[k - 1], t, out=pw[k])
+        monomials = (pw_u * pw_v).reshape(-1, n)
+        np.matmul(self.monomial_rows[p], monomials, out=out)
+
+    def _group(self, u, v, ends=None):
+        """Grouping by patch for :meth:`_evaluate_grouped`: ``(None, ends)`` where parameters
+        (u, v) (n,) already grouped as ``ends`` each lie in their slice's patch (on its
+        boundary counts), else (permutation (n,) that groups them, its ends (patches + 1,))."""
+        if ends is not None:
+            for p in np.flatnonzero(np.diff(ends)):
+                uu, vv = u[ends[p]:ends[p + 1]], v[ends[p]:ends[p + 1]]
+                if (uu.min() < self.patch_u0[p] or uu.max() > self.patch_u1[p]
+                        or vv.min() < self.patch_v0[p] or vv.max() > self.patch_v1[p]):
+                    break
+            else:
+                return None, ends
+        if self.n_patch == 1:
+            return np.arange(len(u)), np.array([0, len(u)])
+        patch = _span_of(u, self.bu) * self.n_v + _span_of(v, self.bv)
+        order = np.argsort(patch.astype(np.int16) if self.n_patch < 2 ** 15 else patch, kind="stable")
+        return order, np.searchsorted(patch[order], np.arange(self.n_patch + 1))
 
     # ---- Newton
-    def _step(self, su, sv, e, r, u, v):
-        """The projected Newton step (du, dv) (n,) at (u, v) from the first partials su, sv
-        (3, n) each, the second ones of an evaluation ``e`` (18, n) and the residual r = S − q
-        (3, n), and whether it is a Newton step (``curved``: the Hessian positive definite,
-        else a gradient step). A coordinate on a domain bound whose descent points out is held:
-        a 1-D step in the other."""
-        g_u, g_v = components_dot(su, r), components_dot(sv, r)
-        m_uu, m_vv, m_uv = components_dot(su, su), components_dot(sv, sv), components_dot(su, sv)
-        a = m_uu + components_dot(e[_SUU], r)
-        b = m_uv + components_dot(e[_SUV], r)
-        c = m_vv + components_dot(e[_SVV], r)
-        det = a * c - b * b
-        curved = (det > 1e-14 * np.abs(a * c)) & (a > 0.0)
-        g_uu, g_vv = np.maximum(m_uu, _EPS), np.maximum(m_vv, _EPS)
+    def _step(self, e, r, u, v):
+        """The projected Newton step (du, dv) (n,) at (u, v) from an evaluation ``e`` (18, n)
+        there and the residual r = S − q (3, n), and whether it is a Newton step (``curved``:
+        the Hessian positive definite, else a gradient step). A coordinate on a domain bound
+        whose descent points out is held: a 1-D step in the other."""
+        n = len(u)
+        # S_v·r, S_vv·r, S_u·r, S_uv·r, S_uu·r
+        g_v, c, g_u, b, a = np.einsum("kdn,dn->kn", e[3:18].reshape(5, 3, n), r)
+        su, sv = e[_SU], e[_SV]
+        m_uu, m_vv = np.einsum("dn,dn->n", su, su), np.einsum("dn,dn->n", sv, sv)
+        a += m_uu
+        b += np.einsum("dn,dn->n", su, sv)
+        c += m_vv
+        ac = a * c
+        det = ac - b * b
+        curved = (det > 1e-14 * np.abs(ac)) & (a > 0.0)
         if np.all(curved):                      # (the common case: Newton steps only)
-            du, dv = (c * g_u - b * g_v) / det, (a * g_v - b * g_u) / det
+            det = 1.0 / det
+            du, dv = (c * g_u - b * g_v) * det, (a * g_v - b * g_u) * det
         else:
+            g_uu, g_vv = np.maximum(m_uu, _EPS), np.maximum(m_vv, _EPS)
             det = np.where(curved, det, 1.0)
             du = np.where(curved, (c * g_u - b * g_v) / det, g_u / g_uu)
             dv = np.where(curved, (a * g_v - b * g_u) / det, g_v / g_vv)
+        if u.min() > self.ulo and u.max() < self.uhi and v.min() > self.vlo and v.max() < self.vhi:
+            return du, dv, curved               # (nothing on a bound)
         hold_u = ((u <= self.ulo) & (g_u > 0.0)) | ((u >= self.uhi) & (g_u < 0.0))
         hold_v = ((v <= self.vlo) & (g_v > 0.0)) | ((v >= self.vhi) & (g_v < 0.0))
         if np.any(hold_u | hold_v):
+            g_uu, g_vv = np.maximum(m_uu, _EPS), np.maximum(m_vv, _EPS)
             pos_a, pos_c = a > 0.0, c > 0.0
             dv = np.where(hold_u, g_v / np.where(pos_c, c, g_vv), dv)
             du = np.where(hold_v, g_u / np.where(pos_a, a, g_uu), du)
@@ -341,58 +369,76 @@ class PatchClosest:
     def _clamp(self, u, v):
         return np.minimum(np.maximum(u, self.ulo), self.uhi), np.minimum(np.maximum(v, self.vlo), self.vhi)
 
-    def newton(self, q, u, v):
-        """Projected 2-D Newton on f from (u, v) (n,) for queries ``q`` (3, n). Returns (u, v,
-        S, S_u, S_v at the result (9, n), f = dist² (n,), converged (n,) bool)."""
+    def newton(self, q, u, v, e=None):
+        """Projected 2-D Newton on f from (u, v) (n,) for queries ``q`` (3, n), ``e`` (18, n) the
+        evaluation there if known (the start's samples). Returns (u, v, S, S_u, S_v at the
+        result (9, n), f = dist² (n,), converged (n,) bool).
+
+        The working rows (still iterating) are kept grouped by patch for the evaluations,
+        regrouped where a step leaves its patch; ``at`` maps them to the queries."""
         tol_u, tol_v = 1e-9 * (self.uhi - self.ulo), 1e-9 * (self.vhi - self.vlo)
         taylor_u, taylor_v = 1e-6 * (self.uhi - self.ulo), 1e-6 * (self.vhi - self.vlo)
         n = len(u)
+        if not n:
+            return np.zeros(0), np.zeros(0), np.zeros((9, 0)), np.zeros(0), np.zeros(0, dtype=bool)
         u, v = self._clamp(u, v)
-        e = self.evaluate(u, v)
+        at, ends = np.arange(n), None
+        if e is None:
+            order, ends = self._group(u, v)
+            at, q, u, v = order, np.take(q, order, axis=1), u[order], v[order]
+            e = self._evaluate_grouped(u, v, ends)
         r = e[_S] - q
-        f = components_dot(r, r)
-        out_u, out_v, out_e, out_f = u.copy(), v.copy(), e[_FIRST], f.copy()
-        converged = f <= self.on_surface2
-        active = np.flatnonzero(~converged)
-        if len(active) < n:
-            u, v, f = u[active], v[active], f[active]
-            e, r, q = np.take(e, active, axis=1), np.take(r, active, axis=1), np.take(q, active, axis=1)
+        f = np.einsum("dn,dn->n", r, r)
+        pieces = []                             # the results, piece by piece (a gather puts them in order)
 
-        def finish(rows, uu, vv, ee, ff):       # write rows (of the active ones) out as converged
-            at = active[rows]
-            out_u[at], out_v[at], out_e[:, at], out_f[at] = uu, vv, ee, ff
-            converged[at] = True
+        def finish(rows, uu, vv, ee, ff, converged=True):   # working rows ``rows`` are done
+            pieces.append((at[rows], uu, vv, ee, ff, np.full(len(uu), converged)))
 
+        def keep(rows, *arrays):                # the working rows ``rows`` only (in order: grouping kept)
+            return [np.take(x, rows, axis=-1) for x in arrays]
+
+        on = f <= self.on_surface2
+        if np.any(on):
+            k = np.flatnonzero(on)
+            finish(k, u[k], v[k], e[_FIRST[:, None], k], f[k])
+            rows = np.flatnonzero(~on)
+            ends = None if ends is None else np.searchsorted(rows, ends)
+            at, u, v, f, q, e, r = keep(rows, at, u, v, f, q, e, r)
         for _ in range(self.iterations):
-            if not len(active):
+            if not len(at):
                 break
-            du, dv, curved = self._step(e[_SU], e[_SV], e, r, u, v)
+            du, dv, curved = self._step(e, r, u, v)
             cu, cv_ = self._clamp(u - du, v - dv)
             small = curved & (np.abs(du) <= taylor_u) & (np.abs(dv) <= taylor_v)
             if np.any(small):
                 # converged: the step on the second-order expansion at hand (error ~step³)
                 k = np.flatnonzero(small)
-                eu, ev = cu[k] - u[k], cv_[k] - v[k]
-                ek = np.take(e, k, axis=1)
-                new = self._expand(ek, eu, ev)
-                rk = new[_OUT_S] - np.take(q, k, axis=1)
-                fk = components_dot(rk, rk)
+                every = len(k) == len(at)
+                ek, qk = (e, q) if every else (np.take(e, k, axis=1), np.take(q, k, axis=1))
+                new = self._expand(ek, cu[k] - u[k], cv_[k] - v[k])
+                rk = new[_OUT_S] - qk
+                fk = np.einsum("dn,dn->n", rk, rk)
                 take = fk <= f[k] + 1e-13 * (1.0 + f[k])
-                finish(k[take], cu[k[take]], cv_[k[take]], new[:, take], fk[take])
-                stay = k[~take]
-                finish(stay, u[stay], v[stay], ek[_FIRST][:, ~take], f[stay])
-                rows = np.flatnonzero(~small)
-                # (e and r stay whole: only a step that lowers nothing reads them again, through rows)
-                active, u, v, f, q = active[rows], u[rows], v[rows], f[rows], np.take(q, rows, axis=1)
-                du, dv, cu, cv_ = du[rows], dv[rows], cu[rows], cv_[rows]
-                if not len(active):
+                if np.all(take):
+                    finish(k, cu[k], cv_[k], new, fk)
+                else:
+                    finish(k[take], cu[k[take]], cv_[k[take]], new[:, take], fk[take])
+                    stay = k[~take]
+                    finish(stay, u[stay], v[stay], ek[_FIRST][:, ~take], f[stay])
+                if every:
                     break
-            else:
-                rows = None
+                rows = np.flatnonzero(~small)
+                ends = None if ends is None else np.searchsorted(rows, ends)
+                at, u, v, f, q, du, dv, cu, cv_ = keep(rows, at, u, v, f, q, du, dv, cu, cv_)
+                if not len(at):
+                    break
+            order, ends = self._group(cu, cv_, ends)
+            if order is not None:
+                at, u, v, f, q, du, dv, cu, cv_ = keep(order, at, u, v, f, q, du, dv, cu, cv_)
             # line search: the full step, halved where it does not lower f
-            ne = self.evaluate(cu, cv_)
+            ne = self._evaluate_grouped(cu, cv_, ends)
             nr = ne[_S] - q
-            nf = components_dot(nr, nr)
+            nf = np.einsum("dn,dn->n", nr, nr)
             worse = np.flatnonzero(nf > f + 1e-13 * (1.0 + f))
             for _halving in range(40):
                 if not len(worse):
@@ -402,54 +448,75 @@ class PatchClosest:
                 hu, hv = self._clamp(u[worse] - du[worse], v[worse] - dv[worse])
                 he = self.evaluate(hu, hv)
                 hr = he[_S] - q[:, worse]
-                hf = components_dot(hr, hr)
+                hf = np.einsum("dn,dn->n", hr, hr)
                 ok = hf <= f[worse] + 1e-13 * (1.0 + f[worse])
                 got = worse[ok]
                 cu[got], cv_[got], ne[:, got], nr[:, got], nf[got] = hu[ok], hv[ok], he[:, ok], hr[:, ok], hf[ok]
                 worse = worse[~ok]
             # no lower f along a descent step: a minimum within roundoff (it stays where it is)
             if len(worse):
-                held = worse if rows is None else rows[worse]
-                cu[worse], cv_[worse], ne[:, worse], nr[:, worse], nf[worse] = (
-                    u[worse], v[worse], e[:, held], r[:, held], f[worse])
+                cu[worse], cv_[worse], nf[worse] = u[worse], v[worse], f[worse]
+                ne[:, worse] = self.evaluate(u[worse], v[worse])
             done = ((np.abs(cu - u) <= tol_u) & (np.abs(cv_ - v) <= tol_v)) | (nf <= self.on_surface2)
             done[worse] = True
             if np.any(done):
                 k = np.flatnonzero(done)
                 finish(k, cu[k], cv_[k], ne[_FIRST[:, None], k], nf[k])
-                keep = np.flatnonzero(~done)
-                active, u, v, f = active[keep], cu[keep], cv_[keep], nf[keep]
-                e, r, q = np.take(ne, keep, axis=1), np.take(nr, keep, axis=1), np.take(q, keep, axis=1)
+                rows = np.flatnonzero(~done)
+                ends = np.searchsorted(rows, ends)
+                at, u, v, f, q, e, r = keep(rows, at, cu, cv_, nf, q, ne, nr)
             else:
                 u, v, e, r, f = cu, cv_, ne, nr, nf
-        if len(active):                          # out of iterations: not converged
-            at = active
-            out_u[at], out_v[at], out_e[:, at], out_f[at] = u, v, e[_FIRST], f
-        return out_u, out_v, out_e, out_f, converged
+        else:
+            if len(at):                          # out of iterations: not converged
+                finish(np.arange(len(at)), u, v, e[_FIRST], f, converged=False)
+        return self._in_order(pieces, n)
+
+    @staticmethod
+    def _in_order(pieces, n):
+        """Newton's results (u, v, S/S_u/S_v (9, n), f, converged) in the queries' order from its
+        pieces (query indices, then those five for them)."""
+        if len(pieces) == 1:
+            idx, *parts = pieces[0]
+        else:
+            idx = np.concatenate([p[0] for p in pieces])
+            parts = [np.concatenate([p[i] for p in pieces], axis=-1) for i in range(1, 6)]
+        inv = np.empty(n, dtype=np.intp)
+        inv[idx] = np.arange(n)
+        return tuple(np.take(x, inv, axis=-1) for x in parts)
 
     # ---- start
     def start(self, q):
-        """Start parameters (u, v) (n,) for queries ``q`` (3, n) (module docstring)."""
-        cu, cv_, ce = self.coarse[:3]
-        d2 = ce[_S].T @ q                                                        # (K, n): |S_k|² − 2 S_k·q
-        d2 *= -2.0
-        d2 += components_dot(ce[_S], ce[_S])[:, None]
-        best = len(d2) - 1 - np.argmin(d2[::-1], axis=0)                          # (the last of ties)
-        e = np.take(ce, best, axis=1)
-        u, v = cu[best], cv_[best]
-        du, dv, _ = self._step(e[_SU], e[_SV], e, e[_S] - q, u, v)
-        u, v = self._clamp(u - du, v - dv)
-        # the fine sample nearest the predicted point (its cell's centre)
-        fu, fv, fe, bu, bv = self.fine
-        cell = _span_of(u, bu) * (len(bv) - 1) + _span_of(v, bv)
-        e = np.take(fe, cell, axis=1)
-        u0, v0 = fu[cell], fv[cell]
-        u, v = u0, v0
-        for _ in range(self.MODEL_STEPS):        # Newton on the sample's Taylor expansion
-            m = self._expand(e, u - u0, v - v0)
-            du, dv, _ = self._step(m[_OUT_SU], m[_OUT_SV], e, m[_OUT_S] - q, u, v)
-            u, v = self._clamp(u - du, v - dv)
-        return u, v
+        """The start of Newton for queries ``q`` (3, n): the nearest sample's parameters (u, v)
+        (n,) each and its evaluation (18, n)."""
+        best = self._nearest_sample(q)
+        return self.sample_u[best], self.sample_v[best], np.take(self.sample_e, best, axis=1)
+
+    def _nearest_sample(self, q):
+        """(n,) the start sample nearest each query of ``q`` (3, n): the squared distances to
+        every sample as one matrix product, query chunk by chunk, and their minimum with the
+        sample's index in the lowest bits of each (a non-negative double's bits order as an
+        int64 does), so distances that agree to ~1e-14 tie and the last sample of a tie wins
+        (a distance within roundoff of zero may come out negative: that only reorders such
+        near-ties)."""
+        n, k = q.shape[1], len(self.sample_u)
+        bits = self.sample_bits
+        tag = (k - 1 - np.arange(k, dtype=np.int64))[:, None]          # (the last of ties wins)
+        best = np.empty(n, dtype=np.int64)
+        chunk = max(1, (1 << 21) // k)
+        for lo in range(0, n, chunk):
+            part = q[:, lo:lo + chunk]
+            rows = np.empty((5, part.shape[1]))
+            rows[:3] = part
+            rows[3] = 1.0
+            np.einsum("dn,dn->n", part, part, out=rows[4])
+            key = (self.sample_rows @ rows).view(np.int64)              # (K, chunk) |S_k − q|²
+            key >>= bits
+            key <<= bits
+            key |= tag
+            best[lo:lo + chunk] = key.min(axis=0)
+        best &= (1 << bits) - 1
+        return (k - 1) - best
 
     # ---- certificate
     def certify(self, q, u, v, f, converged):
@@ -459,12 +526,14 @@ class PatchClosest:
         the queries on it (:func:`_creased`)."""
         ok = f <= self.on_surface2
         check = np.flatnonzero(converged & ~ok) if not self.creased else np.zeros(0, dtype=np.intp)
-        edge = 0.5 * float(np.mean(np.max(self.cert_hi - self.cert_lo, axis=1))) + 1e-300
+        edge = self.box_edge
         for level in range(self.BOX_LEVELS + 1):
             if not len(check):
                 break
             # (the last level: each query its own box of no size, the sharpest test)
-            good = self._certify_boxes(np.take(q, check, axis=1), u[check], v[check], np.sqrt(f[check]),
+            every = len(check) == len(f)
+            good = self._certify_boxes(q if every else np.take(q, check, axis=1), u if every else u[check],
+                                       v if every else v[check], np.sqrt(f if every else f[check]),
                                        edge if level < self.BOX_LEVELS else None)
             ok[check[good]] = True
             check = check[~good]
@@ -612,37 +681,17 @@ class PatchClosest:
         quarters = np.matmul(sv[None, :, None], halves)                                  # (s, t, a, b, p)
         return quarters.transpose(2, 3, 0, 1, 4).reshape(i, j, 4 * n)
 
-    # ---- searches
-    def _grouped(self, u, v):
-        """(n,) permutation grouping parameters (u, v) by patch (patch by patch, in order), or
-        None for a single patch."""
-        if self.n_patch == 1:
-            return None
-        patch = self._patch_of(u, v)[0]
-        return np.concatenate([np.flatnonzero(patch == p) for p in range(self.n_patch)])
-
+    # ---- search
     def search(self, q, u0=None, v0=None):
         """Certified closest points of queries ``q`` (n, 3), Newton from (u0, v0) (n,) each or
         from :meth:`start`: (u, v, S, S_u, S_v there (9, n), f = dist² (n,), certified (n,)
         bool)."""
         qt = np.ascontiguousarray(q.T)
         if u0 is None:
-            u0, v0 = self.start(qt)
+            u, v, e, f, conv = self.newton(qt, *self.start(qt))
         else:
-            u0, v0 = self._clamp(np.asarray(u0, dtype=np.float64), np.asarray(v0, dtype=np.float64))
-        order = self._grouped(u0, v0)
-        if order is not None:
-            qt, u0, v0 = np.take(qt, order, axis=1), u0[order], v0[order]      # (take: rows stay contiguous)
-        u, v, e, f, conv = self.newton(qt, u0, v0)
-        ok = self.certify(qt, u, v, f, conv)
-        if order is None:
-            return u, v, e, f, ok
-        out = []
-        for x in (u, v, e, f, ok):
-            y = np.empty_like(x)
-            y[..., order] = x
-            out.append(y)
-        return tuple(out)
+            u, v, e, f, conv = self.newton(qt, np.asarray(u0, dtype=np.float64), np.asarray(v0, dtype=np.float64))
+        return u, v, e, f, self.certify(qt, u, v, f, conv)
 
 
 def _creased(knots, degree: int) -> bool:

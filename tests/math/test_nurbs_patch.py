@@ -333,3 +333,21 @@ def test_cached_tables_are_read_only():
         assert not table.flags.writeable
         with pytest.raises(ValueError):
             table[0, 0] = 1.0
+
+
+@pytest.mark.parametrize("make", SURFACES)
+def test_nearest_start_sample_is_the_brute_force_nearest(make):
+    """The start's nearest coarse sample (one matrix product, the index in the distances'
+    lowest bits) is as near as the nearest by direct distances (to roundoff), for queries near
+    and far, on samples (distance zero) and for the surface's own samples repeated (ties)."""
+    cvs, ku, kv, du, dv = make()
+    search = ncp.PatchClosest(cvs, ku, kv, du, dv)
+    s = search.sample_e[ncp._S].T                                                # (K, 3)
+    q = np.concatenate([_queries(cvs, ku, kv, du, dv, np.random.default_rng(17)), s, s[::-1]])
+    best = search._nearest_sample(np.ascontiguousarray(q.T))
+    d = np.linalg.norm(q[:, None, :] - s[None], axis=-1)                          # (n, K)
+    scale = 1.0 + np.abs(q).max() + np.abs(s).max()
+    d2 = d * d                                     # (the squared distances agree to their roundoff)
+    np.testing.assert_allclose(d2[np.arange(len(q)), best], d2.min(axis=1), atol=1e-12 * scale * scale, rtol=0)
+    on = slice(len(q) - 2 * len(s), None)                                        # the samples themselves
+    assert np.all(d[np.arange(len(q)), best][on] <= 1e-7 * scale)
