@@ -537,6 +537,26 @@ def test_squared_chord_horner_matches_numpy_polynomials():
     np.testing.assert_array_equal(d, [3.0, 3.0, 3.0])
 
 
+def test_squared_chord_horner_never_returns_a_coefficient_row():
+    # constant and linear polynomials too: value and slope are new arrays, so a caller working on
+    # them in place (as the chord Newton does) cannot write into the coefficients
+    from autorig.graph.nodes.ik_spline import _value, _value_slope
+
+    x = np.array([0.5, 1.0, 2.0])
+    for E in ([np.full(3, 2.0)], [np.full(3, 2.0), np.full(3, 3.0)], [None, np.full(3, 3.0)]):
+        kept = [None if e is None else e.copy() for e in E]
+        v, d = _value_slope(E, x)
+        w = _value(E, x)
+        for out in (v, d, w):
+            assert not any(e is not None and np.shares_memory(out, e) for e in E)
+            out += 100.0
+        for e, k in zip(E, kept):
+            assert (e is None) == (k is None) and (e is None or np.array_equal(e, k))
+    v, d = _value_slope([np.full(3, 2.0), np.full(3, 3.0)], x)
+    np.testing.assert_array_equal(v, 2.0 + 3.0 * x)
+    np.testing.assert_array_equal(d, [3.0, 3.0, 3.0])
+
+
 def test_power_basis_arc_length_of_cusps_and_a_point():
     # speeds that vanish (a cusp from a tripled CV, a curve collapsed to a point): finite, the
     # curveInfo quadrature's number, and ~0 for the point (its power coefficients: rounding)
@@ -732,6 +752,145 @@ def test_cubic_hull_proof_of_a_short_chord_never_proves_a_crossing_away(closed):
     c = sum(b[m][:, None, :] * s ** m for m in (1, 2, 3))                      # (3, S, n), the chord itself
     d2 = np.einsum("ijk,ijk->jk", c, c)
     proved = _short_before_cubic(b, E, 1.0, x, closed)
+    truth = (d2 < 1.0).all(axis=0) if closed else (d2[:-1] < 1.0).all(axis=0) | (d2[-1] > 1.0)
+    assert not (proved & ~truth).any()
+    assert proved.sum() > 0.3 * truth.sum()
+
+
+def _zero_bone_chain(g, translates, *, animated_frames=None):
+    """ikSplineSolver chain of real joints (rest translates as given, jointOrient 0); with
+    ``animated_frames`` the rest translates are set as animated (F, 3) values on the handle
+    (the general batched path), else constants (the framed fast path)."""
+    g.create_node("ikHandle", "ik")
+    g.set_attr("ik.solver", "ikSplineSolver")
+    joints = []
+    for i, t in enumerate(translates):
+        j = f"j{i}"
+        g.create_node("joint", j)
+        if i:
+            g.parent(j, f"j{i - 1}")
+        g.set_attr(f"{j}.translate", t)
+        value = np.tile(t, (animated_frames, 1)) if animated_frames else t
+        g.set_attr(f"ik.joint[{i}].jointTranslate", value)
+        if i < len(translates) - 1:
+            g.connect(f"ik.outRotate[{i}]", f"{j}.rotate")
+        joints.append(j)
+    g.connect("ik.outTranslate[0]", "j0.translate")
+    return joints
+
+
+@pytest.mark.parametrize("advanced", [False, True])
+@pytest.mark.parametrize("zero", [[2], [4], [0], [0, 1]])
+@pytest.mark.parametrize("animated_rest", [False, True])
+def test_zero_length_rest_bone_twists_about_the_previous_bone(zero, advanced, animated_rest):
+    """A zero-length rest bone has no direction: its joint takes the previous bone's and turns
+    about it by roll + twist·fraction (with advanced twist: aims its up toward the world up
+    about it); zero-length bones at the chain's start keep their rest orientations. On a
+    straight animated curve along D every bone lies along D: the expected world frames are
+    between(X, D) then the turn about D (advanced: [D, up ⟂ D, D × up]), from scipy."""
+    from scipy.spatial.transform import Rotation
+
+    F = 5
+    rng = np.random.default_rng(8)
+    D = rng.normal(size=(F, 3))
+    D /= np.linalg.norm(D, axis=-1, keepdims=True)
+    n = 6
+    translates = [(0.0, 0.0, 0.0)] + [(0.0, 0.0, 0.0) if k in zero else (1.0, 0.0, 0.0) for k in range(n - 1)]
+    rest = np.array([np.linalg.norm(t) for t in translates[1:]])            # bone k's rest length
+    g = Graph()
+    joints = _zero_bone_chain(g, translates, animated_frames=F if animated_rest else None)
+    cvs = np.linspace(0.0, 8.0, 6)[None, :, None] * D[:, None, :]
+    g.set_attr("ik.inCurve", NurbsCurveData.uniform(cvs, degree=3))
+    roll, twist = 20.0, 60.0
+    g.set_attr("ik.roll", roll)
+    g.set_attr("ik.twist", twist)
+    up = np.array([0.0, 0.3, 1.0])
+    if advanced:
+        g.set_attr("ik.dTwistControlEnable", True)
+        g.set_attr("ik.dWorldUpType", "vector")
+        g.set_attr("ik.dWorldUpVector", up)
+    W = world(g, joints)                                                    # (F, J, 4, 4)
+    x = np.array([1.0, 0.0, 0.0])
+    axis = np.cross(x, D)
+    between = Rotation.from_rotvec(axis / np.linalg.norm(axis, axis=-1, keepdims=True)
+                                   * np.arccos(D @ x)[:, None]).as_matrix()  # (F, 3, 3)
+    if advanced:
+        up_perp = up - (D @ up)[:, None] * D
+        up_perp /= np.linalg.norm(up_perp, axis=-1, keepdims=True)
+        between = np.stack([D, up_perp, np.cross(D, up_perp)], -1)
+    fraction = np.concatenate([[0.0], np.cumsum(rest)])[:-1] / rest.sum()
+    leading = 0
+    while leading in zero:
+        leading += 1
+    for k in range(n - 1):
+        if k < leading:                                  # no bone before: the rest orientation
+            np.testing.assert_allclose(W[:, k, :3, :3], np.tile(np.eye(3), (F, 1, 1)), atol=1e-9)
+            continue
+        turn = Rotation.from_rotvec(np.radians(roll + twist * fraction[k]) * x).as_matrix()
+        np.testing.assert_allclose(W[:, k, :3, :3], between @ turn, atol=1e-7, err_msg=f"joint {k}")
+    # and the joints lie on the curve's line at their rest distances
+    dist = np.concatenate([[0.0], np.cumsum(rest)])
+    np.testing.assert_allclose(W[..., :3, 3], dist[None, :, None] * D[:, None, :], atol=1e-8)
+
+
+@pytest.mark.parametrize("up_type", [None, "objectRotationUpStartEnd", "vectorStartEnd", "objectUpStartEnd",
+                                     "vector", "relative"])
+@pytest.mark.parametrize("zero", [[3], [1], [1, 2], [6], [2, 3]])
+def test_zero_length_rest_bone_fast_path_matches_general_path(zero, up_type):
+    # the framed fast path (constant rest data) against the general batched path (the same rest
+    # data animated) on a wavy curve, with roll, twist and jointOrients, with and without
+    # advanced twist: zero-length rest bones anywhere in the chain
+    rng = np.random.default_rng(11)
+    F, n = 40, 7
+    cvs = np.stack([np.linspace(0, 9, 6), np.zeros(6), np.zeros(6)], -1) + rng.normal(size=(F, 6, 3)) * 0.7
+    cvs[:, 0] = 0.0
+    up = np.tile(np.eye(4), (F, 1, 1))
+    up[:, :3, :3] = np.linalg.qr(rng.normal(size=(F, 3, 3)))[0]
+    up[:, :3, 3] = rng.normal(size=(F, 3)) * 5.0
+
+    def solve(animated_rest):
+        g = Graph()
+        g.create_node("ikHandle", "k")
+        g.set_attr("k.solver", "ikSplineSolver")
+        for i in range(n):
+            t = (0.0, 0.0, 0.0) if i == 0 or i in zero else (1.2, 0.1 * (i % 3), 0.0)
+            g.set_attr(f"k.joint[{i}].jointTranslate", np.tile(t, (F, 1)) if animated_rest else t)
+            g.set_attr(f"k.joint[{i}].jointOrient", (5.0 * i, 10.0, 0.0))
+        g.set_attr("k.inCurve", NurbsCurveData.uniform(cvs, 3))
+        g.set_attr("k.twist", 30.0)
+        g.set_attr("k.roll", 10.0)
+        if up_type is not None:
+            g.set_attr("k.dTwistControlEnable", True)
+            g.set_attr("k.dWorldUpType", up_type)
+            g.set_attr("k.dWorldUpMatrix", up)
+            g.set_attr("k.dWorldUpMatrixEnd", up[::-1].copy())
+            g.set_attr("k.dWorldUpVector", (0.2, 1.0, 0.1))
+            g.set_attr("k.dWorldUpVectorEnd", (0.0, 0.3, 1.0))
+        plugs = [f"k.outRotate[{i}]" for i in range(n - 1)]
+        out = g.evaluate(plugs)
+        return np.stack([np.asarray(out[p]) for p in plugs], 1)
+
+    fast, general = solve(False), solve(True)
+    assert np.isfinite(fast).all()
+    np.testing.assert_allclose(fast, general, atol=1e-7)     # degrees
+
+
+@pytest.mark.parametrize("closed", [False, True])
+def test_span_hull_proof_of_a_short_chord_from_a_point_never_proves_a_crossing_away(closed):
+    # the chord from a point to a cubic span, |Σ w_m τᵐ| with w₀ ≠ 0 (the span's start seen from
+    # the previous joint): what the hull test (with its Bernstein fallback) proves short before x
+    # is short on a dense sampling of the chord itself
+    from autorig.graph.nodes.ik_spline import _short_from_point, _square_coefficients
+
+    rng = np.random.default_rng(6)
+    n = 4000
+    w = [rng.normal(size=(3, n)) * 0.4] + [rng.normal(size=(3, n)) * (0.6 if m > 1 else 1.0) for m in (1, 2, 3)]
+    E = _square_coefficients(w)
+    x = rng.uniform(0.0, 1.2, n)
+    s = np.linspace(0.0, 1.0, 4001)[:, None] * x
+    c = sum(w[m][:, None, :] * s ** m for m in range(4))                      # (3, S, n)
+    d2 = np.einsum("ijk,ijk->jk", c, c)
+    proved = _short_from_point(w, E, 1.0, x, closed)
     truth = (d2 < 1.0).all(axis=0) if closed else (d2[:-1] < 1.0).all(axis=0) | (d2[-1] > 1.0)
     assert not (proved & ~truth).any()
     assert proved.sum() > 0.3 * truth.sum()

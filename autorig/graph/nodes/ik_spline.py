@@ -34,6 +34,12 @@ The solve:
    joint's normalized arc position (0 at the root, 1 at the end joint) [U: Maya's exact
    interpolation is not documented]. Then ``roll + twist·fraction`` turns each joint about
    its bone.
+   A zero-length rest bone (a joint on its parent's position: its bone is zero in the solve
+   too) has no direction of its own: its joint takes the previous bone's, its bone axis being
+   the previous bone's direction in its rest frame, so the joint follows its parent's frame
+   and twists (or, with advanced twist, aims its up) about that axis. Zero-length bones at
+   the start of the chain have no previous bone: their joints keep their rest orientations
+   (no twist, no up).
 
 Constant rest data on an animated power-basis curve (every rig's case) run in components
 over frames (1-D numpy arrays, quaternions as four of them); anything else (animated rest
@@ -113,22 +119,32 @@ class PowerBasisCurve:
             self._planes = [np.ascontiguousarray(pl.T) for pl in self.cplanes]
         return self._planes
 
-    # the ends, for the straight extensions: ``(F, 3)`` (``(3,)`` for a constant curve), on first use
+    # the ends, for the straight extensions: component-major ``(3, F)`` (``(3, 1)`` for a
+    # constant curve), and point-major ``(F, 3)`` (``(3,)``), on first use
+    @functools.cached_property
+    def _end_c(self):
+        return self._ends_c(len(self.h) - 1, 1.0)
+
+    @functools.cached_property
+    def _start_c(self):
+        return self._ends_c(0, 0.0)
+
     @functools.cached_property
     def _end(self):
-        return self._ends(len(self.h) - 1, 1.0)
+        return self._point_major(self._end_c)
 
     @functools.cached_property
     def _start(self):
-        return self._ends(0, 0.0)
+        return self._point_major(self._start_c)
 
     end_point = property(lambda self: self._end[0])
     end_deriv = property(lambda self: self._end[1])
     start_point = property(lambda self: self._start[0])
     start_deriv = property(lambda self: self._start[1])
 
-    def _ends(self, span: int, t: float):
-        """Point and derivative ``(F, 3)`` (``(3,)`` for a constant curve) at ``t`` = 0 or 1 of ``span``."""
+    def _ends_c(self, span: int, t: float):
+        """Point and derivative ``(3, F)`` each (``(3, 1)`` for a constant curve) at ``t`` = 0 or 1
+        of ``span``."""
         rows = self.frames or 1
         c = [pl[:, span * rows:(span + 1) * rows] for pl in self.cplanes]    # (3, F) each
         if t == 0.0:
@@ -136,13 +152,18 @@ class PowerBasisCurve:
         else:
             pt = sum(c)
             dp = sum(j * c[j] for j in range(1, self.degree + 1)) if self.degree >= 1 else 0.0 * c[0]
-        pt, dp = np.ascontiguousarray(pt.T), np.ascontiguousarray(dp.T) / self.h[span]
+        return np.ascontiguousarray(pt), np.ascontiguousarray(dp) / self.h[span]
+
+    def _point_major(self, ends):
+        """:meth:`_ends_c`'s point and derivative as ``(F, 3)`` (``(3,)`` for a constant curve)."""
+        pt, dp = (np.ascontiguousarray(a.T) for a in ends)
         return (pt, dp) if self.frames else (pt[0], dp[0])
 
     def select_frames(self, idx) -> "PowerBasisCurve":
         """This animated curve on frames ``idx (n,)`` only."""
         out = object.__new__(PowerBasisCurve)
-        out.__dict__.update((k, v) for k, v in self.__dict__.items() if k not in ("_end", "_start"))
+        ends = ("_end", "_start", "_end_c", "_start_c")
+        out.__dict__.update((k, v) for k, v in self.__dict__.items() if k not in ends)
         rows = (np.arange(len(self.h))[:, None] * self.frames + idx[None, :]).ravel()
         out.cplanes = [np.take(pl, rows, axis=1) for pl in self.cplanes]
         out.frames, out.lead, out._planes = len(idx), (len(idx),), None
@@ -597,19 +618,20 @@ class _SpanWalk:
         frames ``frames (n,)``."""
         c = self.curve
         if len(spans) and (spans >= self.S).all():   # all past the end (a chain running straight on): one line
-            d = c.end_deriv[frames].T * c.h[-1]
-            return [np.ascontiguousarray(c.end_point[frames].T), np.ascontiguousarray(d)] + \
-                [np.zeros(d.shape) for _ in c.cplanes[2:]]
+            d = np.take(c._end_c[1], frames, axis=1)
+            d *= c.h[-1]
+            return [np.take(c._end_c[0], frames, axis=1), d] + [np.zeros(d.shape) for _ in c.cplanes[2:]]
         rows = np.minimum(np.maximum(spans, 0), self.S - 1)     # (np.clip's wrapper costs more than the work)
         rows *= c.frames
         rows += frames
         out = [np.take(pl, rows, axis=1) for pl in c.cplanes]
-        for ext, point, deriv, width, back in ((spans >= self.S, "end_point", "end_deriv", c.h[-1], 0.0),
-                                               (spans < 0, "start_point", "start_deriv", c.h[0], 1.0)):
+        for ext, ends, width, back in ((spans >= self.S, "_end_c", c.h[-1], 0.0),
+                                       (spans < 0, "_start_c", c.h[0], 1.0)):
             if ext.any():                          # the line point + deriv·(u − end), t over the span's width
                 k = np.nonzero(ext)[0]
-                d = getattr(c, deriv)[frames[k]].T * width
-                _scatter(out[0], k, getattr(c, point)[frames[k]].T - back * d)
+                point, deriv = getattr(c, ends)
+                d = np.take(deriv, frames[k], axis=1) * width
+                _scatter(out[0], k, np.take(point, frames[k], axis=1) - back * d)
                 _scatter(out[1], k, d)
                 for o in out[2:]:
                     _scatter(o, k, np.zeros((3, len(k))))
@@ -654,17 +676,18 @@ def _square_coefficients(w):
 
 
 def _value_slope(E, x):
-    """``Σ E_n xⁿ`` and its derivative at ``x`` (Horner; None coefficients are zero)."""
+    """``Σ E_n xⁿ`` and its derivative at ``x`` (Horner; None coefficients are zero), new
+    arrays (never one of ``E``: callers may work on them in place)."""
     n = len(E) - 1
     while E[n] is None:
         n -= 1
     if n == 0:
-        return E[0], np.zeros_like(x)
+        return E[0] + np.zeros_like(x), np.zeros_like(x)
     v = E[n] * x                                    # a new array: Horner works in place from here
     if E[n - 1] is not None:
         v += E[n - 1]
     if n == 1:
-        return v, E[1]                              # read only
+        return v, E[1] + np.zeros_like(x)
     d = E[n] * x                                    # the slope's first two steps: E_n·x + (E_n·x + E_{n−1})
     d += v
     v *= x
@@ -680,12 +703,12 @@ def _value_slope(E, x):
 
 
 def _value(E, x):
-    """``Σ E_n xⁿ`` (Horner; None coefficients are zero)."""
+    """``Σ E_n xⁿ`` (Horner; None coefficients are zero), a new array."""
     n = len(E) - 1
     while E[n] is None:
         n -= 1
     if n == 0:
-        return E[0]
+        return E[0] + np.zeros_like(x)
     v = E[n] * x                                    # a new array: Horner works in place from here
     if E[n - 1] is not None:
         v += E[n - 1]
@@ -877,35 +900,61 @@ def _advance(walk: _SpanWalk, b, L, tol, iterations):
     next at chord ``L`` (see :func:`_chord_chain`). Returns the frames left for the general
     solve (an index array)."""
     E = _square_coefficients([None] + b[1:])
-    tol_f = _chord_tol(L, tol)
     d0 = _series_root(E, L)
     x_end = 1.0 - walk.t                            # to the span's end (none on the straight extension)
     beyond = walk.s == walk.S
     if beyond.any():
         x_end[beyond] = np.inf
-    x, done = _newton_chord(E, L, tol_f, d0, iterations, x_end)
-    past = x > x_end
-    walk.t += x                                     # the frames not ok are placed below
-    found = done & ~past & ((x > 0.0) | (L <= 0.0))
-    first = _short_before_cubic(b, E, L, x) if len(b) == 4 else _short_before(E, L, x)
+    cubic = len(b) == 4
+    # frames whose series root lies past the span's end with the chord proven short up to
+    # it go on in the next span at once, from that root (the in-span solve would only find
+    # the continuation's root there): worth splitting the frames when they are many
+    ahead = np.nonzero(d0 > x_end)[0]
+    onward = ahead[:0]
+    if 4 * len(ahead) >= len(d0):
+        onward = ahead[_short_to(b, [None if e is None else e[ahead] for e in E], _rows(L, ahead), x_end[ahead],
+                                 ahead, cubic)]
+    if len(onward):
+        keep = np.ones(len(d0), dtype=bool)
+        keep[onward] = False
+        stay = np.nonzero(keep)[0]
+        Es = [None if e is None else e[stay] for e in E]
+        Ls, xs_end, b2 = _rows(L, stay), x_end[stay], np.take(b[2], stay, axis=1) if cubic else None
+        x, done = _newton_chord(Es, Ls, _chord_tol(Ls, tol), d0[stay], iterations, xs_end)
+        walk.t[stay] += x                           # the frames not ok are placed below
+    else:
+        stay, Es, Ls, xs_end, b2 = None, E, L, x_end, b[2] if cubic else None
+        x, done = _newton_chord(E, L, _chord_tol(L, tol), d0, iterations, x_end)
+        walk.t += x                                 # the frames not ok are placed below
+    past = x > xs_end
+    found = done & ~past & ((x > 0.0) | (Ls <= 0.0))
+    first = _short_before_cubic([None, None, b2], Es, Ls, x) if cubic else _short_before(Es, Ls, x)
     ok = found & first                                # and no crossing before it: the first one
-    if ok.all():
-        return np.zeros(0, dtype=np.intp)
-    # the others: the joint lies past the span if the chord stays short up to its end (a
-    # root found in the span that is not proven the first, or one found past the end with
-    # the chord reaching the length within the span: left for the general solve)
-    idx = np.nonzero(~ok)[0]
-    Li = _rows(L, idx)
-    Ei = [None if e is None else e[idx] for e in E]
-    short = ~found[idx] & (_short_before_cubic([None, None, np.take(b[2], idx, axis=1)], Ei, Li, x_end[idx], True)
-                           if len(b) == 4 else _short_before(Ei, Li, x_end[idx], closed=True))
-    failed = [idx[~short]]
-    k = np.nonzero(short)[0]
-    idx = idx[k]
+    failed, cross = [], [(onward, d0[onward] - x_end[onward])]
+    if not ok.all():
+        # the others: the joint lies past the span if the chord stays short up to its end (a
+        # root found in the span that is not proven the first, or one found past the end with
+        # the chord reaching the length within the span: left for the general solve)
+        k = np.nonzero(~ok)[0]
+        short = ~found[k] & _short_to([None, None, b2], [None if e is None else e[k] for e in Es], _rows(Ls, k),
+                                      xs_end[k], k, cubic)
+        idx = k if stay is None else stay[k]
+        failed.append(idx[~short])
+        cross.append((idx[short], (x - xs_end)[k[short]]))
+    idx = np.concatenate([c[0] for c in cross])
     if len(idx):
-        failed.append(_cross_spans(walk, np.take(b[0], idx, axis=1), idx, _rows(Li, k),
-                                   (x - x_end)[idx], tol, iterations))
-    return np.concatenate(failed)
+        failed.append(_cross_spans(walk, np.take(b[0], idx, axis=1), idx, _rows(L, idx),
+                                   np.concatenate([c[1] for c in cross]), tol, iterations))
+    return np.concatenate(failed) if failed else np.zeros(0, dtype=np.intp)
+
+
+def _short_to(b, E, L, x, idx, cubic: bool):
+    """Whether the chord from a joint (Taylor coefficients ``b`` there, of all frames) stays
+    below ``L`` on all of ``[0, x]`` (closed), for frames ``idx`` (``E``, ``L``, ``x`` already
+    theirs): :func:`_short_before_cubic` on a cubic, else :func:`_short_before`."""
+    if cubic:
+        return _short_before_cubic([None, None, np.take(b[2], idx, axis=1)], E, L, x, True)
+    return _short_before(E, L, x, closed=True)
 
 
 def _series_root(E, L):
@@ -973,7 +1022,7 @@ def _cross_spans(walk: _SpanWalk, P, idx, L, over, tol, iterations):
         past = (x > 1.0) & ~line
         ok = done & ~past & (x >= 0.0)
         if not line.all():                          # the first crossing in the span (a line's is)
-            ok &= line | _short_before(E, L, x)
+            ok &= line | _short_from_point(w, E, L, x)
         if ok.all():
             walk.settle(idx, s, x, coef)
         else:
@@ -983,12 +1032,39 @@ def _cross_spans(walk: _SpanWalk, P, idx, L, over, tol, iterations):
         if not past.any():
             break
         k = np.nonzero(past)[0]
-        short = _short_before([None if e is None else e[k] for e in E], _rows(L, k), np.ones(len(k)), closed=True)
+        short = _short_from_point([None if c is None else np.take(c, k, axis=1) for c in w],
+                                  [None if e is None else e[k] for e in E], _rows(L, k), np.ones(len(k)), True)
         failed.append(idx[k[~short]])
         k = k[short]
         idx, s, P, over = idx[k], s[k], np.take(P, k, axis=1), x[k] - 1.0
         L = _rows(L, k)
     return np.concatenate(failed) if failed else np.zeros(0, dtype=np.intp)
+
+
+def _short_from_point(w, E, L, x, closed: bool = False):
+    """:func:`_short_before` for the chord ``|Σ w_m τᵐ|`` from a point to a span (``w_m (3, n)``,
+    ``E`` the chord²'s coefficients); on a cubic span first the cheaper hull test: the chord's
+    Bézier points on ``[0, x]`` are ``w₀``, ``p₁ = w₀ + w₁x/3``, ``p₂ = p₁ + (w₁ + w₂x)·x/3`` and
+    ``c(x)``, and a ball holding the first three strictly (the last, at a root, on its sphere)
+    holds ``c`` on ``[0, x)`` (``closed``: and ``|c(x)| < L``, on ``[0, x]``). The frames it
+    leaves unproven get the Bernstein bound."""
+    if len(w) != 4 or w[2] is None:
+        return _short_before(E, L, x, closed)
+    h = x / 3.0
+    p1 = w[1] * h
+    p1 += w[0]
+    p2 = w[2] * x
+    p2 += w[1]
+    p2 *= h
+    p2 += p1
+    L2 = L * L
+    ok = (E[0] < L2) & (np.einsum("ij,ij->j", p1, p1) < L2) & (np.einsum("ij,ij->j", p2, p2) < L2)
+    if closed:
+        ok &= _value(E, x) < L2
+    if not ok.all():
+        k = np.nonzero(~ok)[0]
+        ok[k] = _short_before([None if e is None else e[k] for e in E], _rows(L, k), x[k], closed)
+    return ok
 
 
 def _line_root(E, L):
@@ -1223,6 +1299,10 @@ def _advanced_frames(inp, transported, dirs, pts, fraction, pim, ref, right=None
     axis_index, sign = _UP_AXES[int(_scalar_enum(inp["dWorldUpAxis"]))]
     out = []
     for k, d in enumerate(dirs):
+        if not ref.has_axis[k]:                      # no bone axis: the transported (rest) frame stays
+            cur = _qentry(transported()[k])
+            out.append([[cur(r, c) for c in range(3)] for r in range(3)])
+            continue
         if start_pt is not None:
             s = tuple(start_pt[i] - pts[k][i] for i in range(3))
             e = tuple(end_pt[i] - pts[k][i] for i in range(3)) if end_pt is not None else None
@@ -1325,9 +1405,30 @@ def _const_rows(m):
     return [[float(m[r, c]) for c in range(3)] for r in range(3)]
 
 
+def _bone_axes(ref_ori, ref_bones):
+    """Each joint's bone axis in its own rest frame, ``(..., J−1, 3)`` unit vectors, and whether
+    it has one, ``(..., J−1)`` bool, from the reference orientations ``(..., J, 3, 3)`` and rest
+    bones ``(..., J−1, 3)``: the direction of the child's rest translate; a zero-length bone
+    has none of its own and takes the previous bone's (that bone's direction in this joint's
+    rest frame); zero-length bones at the start of the chain have none (zeros)."""
+    axes = normalize(transform_vectors(np.swapaxes(ref_ori[..., :-1, :, :], -1, -2), ref_bones))
+    has = np.any(axes != 0.0, axis=-1)
+    if np.all(has):
+        return axes, has
+    for k in range(1, axes.shape[-2]):
+        inherit = ~has[..., k] & has[..., k - 1]
+        if np.any(inherit):
+            carried = transform_vectors(np.swapaxes(ref_ori[..., k, :, :], -1, -2),
+                                        transform_vectors(ref_ori[..., k - 1, :, :], axes[..., k - 1, :]))
+            axes[..., k, :] = np.where(inherit[..., None], carried, axes[..., k, :])
+            has[..., k] |= inherit
+    return axes, has
+
+
 class _SplineReference:
     """Constant rest data of a spline chain, computed once per chain: reference orientations
-    ``q_ref`` (J, 4), each bone's local axis ``local_bones`` (J−1, 3), the rest steps ``r``
+    ``q_ref`` (J, 4), each bone's local axis ``local_bones`` (J−1, 3) and whether it has one
+    ``has_axis`` (see :func:`_bone_axes`), the rest steps ``r``
     (``q_ref[0]``, then ``q_ref[k−1]* ⊗ q_ref[k]``) and the bone axes through them ``w`` (in
     the parent joint's frame), joints' normalized arc positions ``fraction`` (J−1,), and the
     conjugated jointOrient / rotateAxis quaternions (None where zero)."""
@@ -1339,13 +1440,14 @@ class _SplineReference:
         self.ref_pos, self.ref_ori = ref_pos, ref_ori
         self.ref_bones = ref_pos[1:] - ref_pos[:-1]
         self.q_ref = quat_from_matrix(ref_ori)
-        self.local_bones = normalize(transform_vectors(np.swapaxes(ref_ori[:-1], -1, -2), self.ref_bones))
+        self.local_bones, self.has_axis = _bone_axes(ref_ori, self.ref_bones)
         steps = [self.q_ref[0]] + [quat_multiply(quat_conjugate(self.q_ref[k - 1]), self.q_ref[k])
                                    for k in range(1, chain.count - 1)]
         self.r = [tuple(float(c) for c in q) for q in steps]                 # rest step of joint k
         self._up_frames = {}
         axes = np.where(np.any(self.local_bones != 0.0, axis=-1, keepdims=True), self.local_bones, _X_AXIS)
-        self.w = [tuple(float(c) for c in quat_rotate(q, lb)) for q, lb in zip(steps, axes)]   # zero bones: X
+        # leading zero-length bones: X (the bone is zero in the solve too: no bend)
+        self.w = [tuple(float(c) for c in quat_rotate(q, lb)) for q, lb in zip(steps, axes)]
         rest_len = chain.lengths()
         cum = np.concatenate([[0.0], np.cumsum(rest_len)])
         total = cum[-1]
@@ -1373,13 +1475,14 @@ class _SplineReference:
 
     def twists(self, roll: float, twist: float) -> list:
         """Each joint's turn about its bone's local axis by ``roll + twist·fraction`` (radians),
-        as quaternion components (tuples of floats); None for all when both are zero."""
+        as quaternion components (tuples of floats); None for all when both are zero, and for
+        the joints without a bone axis (they keep their rest orientations)."""
         def build():
             if roll == 0.0 and twist == 0.0:
                 return [None] * len(self.fraction)
             half = 0.5 * (roll + twist * self.fraction)
-            return [tuple(float(c) for c in (*(axis * np.sin(h)), np.cos(h)))
-                    for axis, h in zip(self.local_bones, half)]
+            return [tuple(float(c) for c in (*(axis * np.sin(h)), np.cos(h))) if has else None
+                    for axis, h, has in zip(self.local_bones, half, self.has_axis)]
         return self._constant(("twists", roll, twist), build)
 
     def twist_matrix(self, tw: tuple) -> np.ndarray:
@@ -1404,7 +1507,7 @@ class _SplineReference:
         key = (k, axis_index, sign)
         frame = self._up_frames.get(key)
         if frame is None:
-            lb = normalize(self.ref_ori[k].T @ self.ref_bones[k])
+            lb = self.local_bones[k]
             ax = np.zeros(3)
             ax[axis_index] = 1.0 if sign == 0.0 else sign
             ax_l = ax - np.dot(ax, lb) * lb
@@ -1463,11 +1566,11 @@ def _bone_units(pts):
 
 def _transport(ref: "_SplineReference", units, F: int, last: bool):
     """Parallel transport down the chain (see :func:`_solve_framed`): each joint's world
-    orientation ``o_k`` (quaternion components ``(F,)``), its unit bone direction ``d_k``, the
-    zero-length bones' masks (None where none) and the bends ``q_k`` (rows ``(4, F)``), from
-    the bones' :func:`_bone_units`. ``last``: also the last joint's orientation (else only its
+    orientation ``o_k`` (quaternion components ``(F,)``), its unit bone direction ``d_k`` (a
+    zero-length bone's: its transported axis) and the bends ``q_k`` (rows ``(4, F)``), from the
+    bones' :func:`_bone_units`. ``last``: also the last joint's orientation (else only its
     bend)."""
-    quats, dirs, zero_bones, bends = [], [], [], []
+    quats, dirs, bends = [], [], []
     prev = None
     n_bones = len(units)
     for k, (d, zero) in enumerate(units):
@@ -1479,7 +1582,6 @@ def _transport(ref: "_SplineReference", units, F: int, last: bool):
             d = tuple(np.where(zero, pre_d[i], d[i]) for i in range(3))
         bend = _qbetween(w, d_local)
         dirs.append(d)
-        zero_bones.append(zero)
         bends.append(bend)
         if k == n_bones - 1 and not last:                 # the last orientation has no use
             break
@@ -1488,7 +1590,7 @@ def _transport(ref: "_SplineReference", units, F: int, last: bool):
         o = tuple(c if np.shape(c) == (F,) else np.broadcast_to(c, (F,)) for c in o)
         quats.append(o)
         prev = o
-    return quats, dirs, zero_bones, bends
+    return quats, dirs, bends
 
 
 def _solve_framed(chain, inp, model: PowerBasisCurve, lengths, scale, pim):
@@ -1515,12 +1617,9 @@ def _solve_framed(chain, inp, model: PowerBasisCurve, lengths, scale, pim):
         # are read only where that frame is undefined or for the "closest" up axis, so they
         # are computed on first use (unless a zero-length bone needs them for its direction)
         transport = functools.cache(lambda: _transport(ref, units, F, True))
-        if any(zero is not None for _, zero in units):
-            _, dirs, zero_bones, _ = transport()
-        else:
-            dirs, zero_bones = [d for d, _ in units], [None] * (J - 1)
+        dirs = transport()[1] if any(zero is not None for _, zero in units) else [d for d, _ in units]
     else:
-        _, dirs, zero_bones, bends = _transport(ref, units, F, False)
+        bends = _transport(ref, units, F, False)[2]
     roll = _f(inp["roll"])
     twist = _f(inp["twist"])
     twists = [None] * (J - 1)
@@ -1529,18 +1628,15 @@ def _solve_framed(chain, inp, model: PowerBasisCurve, lengths, scale, pim):
     elif np.any(roll != 0.0) or np.any(twist != 0.0):
         # turning about the bone in world = turning about the bone's local axis on the right
         for k in range(J - 1):
+            if not ref.has_axis[k]:                     # no bone axis: the rest orientation stays
+                continue
             half = 0.5 * (roll + twist * ref.fraction[k])
             sn = np.sin(half)
             axis = ref.local_bones[k]
             tw = (float(axis[0]) * sn, float(axis[1]) * sn, float(axis[2]) * sn, np.cos(half))
             twists[k] = tuple(float(c) for c in tw) if np.ndim(half) == 0 else tw
     mats = None
-    if advanced:
-        if any(z is not None for z in zero_bones):        # as the general path: the frame's X axis
-            for k, z in enumerate(zero_bones):
-                if z is not None:
-                    x_axis = _qrot(transport()[0][k], (1.0, 0.0, 0.0))
-                    dirs[k] = tuple(np.where(z, x_axis[i], dirs[k][i]) for i in range(3))
+    if advanced:                           # (a zero-length bone's direction: its transported axis)
         constant = [tw is not None and all(isinstance(c, float) for c in tw) for tw in twists]
         right = [tw if c else None for tw, c in zip(twists, constant)]
         mats = _advanced_frames(inp, lambda: transport()[0], dirs, pts, ref.fraction, pim, ref, right)
@@ -1549,7 +1645,7 @@ def _solve_framed(chain, inp, model: PowerBasisCurve, lengths, scale, pim):
                 if twists[k] is not None and not constant[k]:
                     mats[k] = _mm(mats[k], _matrix_c(twists[k]))
     if advanced and mats is None:          # the relative up type: the transported frames stay
-        bends = transport()[3]
+        bends = transport()[2]
     rot = np.empty((J - 1, F, 3))          # joint-major: each joint's outRotate is contiguous
     for k in range(J - 1):
         order = int(chain.rotate_order[k])
@@ -1613,14 +1709,16 @@ def solve_spline_ik(chain, inp, pim):
         return _solve_framed(chain, inp, model, lengths, scale, pim)
     positions, _ = spline_joint_positions(local_curve, lengths, inp["offset"], model=model)   # (..., J, 3)
     bones = positions[..., 1:, :] - positions[..., :-1, :]                        # (..., J−1, 3)
+    if np.any(lengths <= 0.0):                     # a zero-length bone has no direction (not rounding's)
+        bones = np.where(lengths[..., None] > 0.0, bones, 0.0)
     ref_pos, ref_ori = reference_pose(chain)
     ref_bones = ref_pos[..., 1:, :] - ref_pos[..., :-1, :]
     lead = np.broadcast_shapes(bones.shape[:-2], ref_ori.shape[:-3])
     # parallel transport: carry the reference frames down the chain with least rotations
     # (in quaternions: one conversion to matrices at the end instead of one per joint)
     q_ref = quat_from_matrix(ref_ori)                                             # (..., J, 4)
-    local_bones = normalize(transform_vectors(np.swapaxes(ref_ori[..., :-1, :, :], -1, -2), ref_bones))
-    frames = []
+    local_bones, has_axis = _bone_axes(ref_ori, ref_bones)
+    frames, dirs = [], []
     prev = None
     for k in range(J - 1):
         d = normalize(bones[..., k, :])
@@ -1629,13 +1727,14 @@ def solve_spline_ik(chain, inp, pim):
         else:
             pre = quat_multiply(prev, quat_multiply(quat_conjugate(q_ref[..., k - 1, :]), q_ref[..., k, :]))
         pre_d = quat_rotate(pre, local_bones[..., k, :])
-        d = np.where(np.any(d != 0.0, axis=-1, keepdims=True), d, pre_d)
-        # least rotation onto the bone (reversed bone: 180° about a perpendicular)
+        d = np.where(np.any(d != 0.0, axis=-1, keepdims=True), d, pre_d)   # zero: the transported axis
+        # least rotation onto the bone (reversed bone: 180° about a perpendicular; no axis: none)
         o = quat_multiply(quat_between(pre_d, d), pre)
         frames.append(o)
+        dirs.append(d)
         prev = o
     quats = np.stack(frames, axis=-2)                                             # (..., J−1, 4)
-    dirs = normalize(bones)
+    dirs = np.stack(dirs, axis=-2)
     # normalized arc position of each joint: the chords equal the (uniformly scaled) rest
     # lengths, so the rest lengths give it (a constant, not a per-frame array)
     rest_len = chain.lengths()
@@ -1644,24 +1743,23 @@ def solve_spline_ik(chain, inp, pim):
     fraction = np.where(total > _EPS, cum / np.where(total > _EPS, total, 1.0),
                         np.linspace(0.0, 1.0, J))[..., :-1]                       # joints 0..J−2
     if bool(np.asarray(inp["dTwistControlEnable"]).reshape(-1)[0]):
-        ori = quat_to_matrix(quats)
-        dirs = np.where(np.any(dirs != 0.0, axis=-1, keepdims=True), dirs, ori[..., :, :, 0])
-        ori = _advanced_twist(inp, ori, dirs, positions, fraction, pim, chain, ref_ori, ref_bones)
+        ori = _advanced_twist(inp, quat_to_matrix(quats), dirs, positions, fraction, pim, local_bones, has_axis)
         quats = quat_from_matrix(ori)
     roll = _f(inp["roll"])
     twist = _f(inp["twist"])
     if np.any(roll != 0.0) or np.any(twist != 0.0):
         # turning about the bone in world = turning about the bone's local axis on the right
-        angle = roll[..., None] + twist[..., None] * fraction
-        local_axis = normalize(transform_vectors(np.swapaxes(ref_ori[..., :-1, :, :], -1, -2), ref_bones))
+        # (joints without a bone axis keep their rest orientations)
+        angle = np.where(has_axis, roll[..., None] + twist[..., None] * fraction, 0.0)
         half = 0.5 * angle
-        q_twist = np.concatenate([local_axis * np.sin(half)[..., None], np.cos(half)[..., None]], axis=-1)
+        q_twist = np.concatenate([local_bones * np.sin(half)[..., None], np.cos(half)[..., None]], axis=-1)
         quats = quat_multiply(quats, q_twist)
     return rotates_from_quats(chain, quats), scale, positions[..., 0, :]
 
 
-def _advanced_twist(inp, ori, dirs, positions, fraction, pim, chain, ref_ori, ref_bones):
-    """Re-aim each joint's ``dWorldUpAxis`` toward the (interpolated) world up (see module doc)."""
+def _advanced_twist(inp, ori, dirs, positions, fraction, pim, local_bones, has_axis):
+    """Re-aim each joint's ``dWorldUpAxis`` toward the (interpolated) world up (see module doc);
+    ``local_bones``, ``has_axis``: :func:`_bone_axes` (joints without an axis keep ``ori``)."""
     wut = int(_scalar_enum(inp["dWorldUpType"]))
     if wut == 7:  # relative: the transported frames already are relative to the start
         return ori
@@ -1696,7 +1794,7 @@ def _advanced_twist(inp, ori, dirs, positions, fraction, pim, chain, ref_ori, re
         up = normalize(start - dot(start, dirs)[..., None] * dirs)
     else:
         up = interpolate_up_by_angle(start, end, dirs, fraction)
-    up_ok = np.any(up != 0.0, axis=-1, keepdims=True)
+    up_ok = np.any(up != 0.0, axis=-1, keepdims=True) & has_axis[..., None]
     all_ok = bool(np.all(up_ok))
     axis_index, sign = _UP_AXES[int(_scalar_enum(inp["dWorldUpAxis"]))]
     out = []
@@ -1704,7 +1802,7 @@ def _advanced_twist(inp, ori, dirs, positions, fraction, pim, chain, ref_ori, re
     for k in range(J1):
         o = ori[..., k, :, :]
         # local frame of the joint: bone axis and the chosen up axis ⟂ it
-        local_bone = normalize((np.swapaxes(ref_ori[..., k, :, :], -1, -2) @ ref_bones[..., k, :, None])[..., 0])
+        local_bone = local_bones[..., k, :]
         ax = np.zeros(3)
         ax[axis_index] = 1.0
         u_up = up[..., k, :]
