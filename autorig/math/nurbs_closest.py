@@ -29,8 +29,10 @@ queries; the surface's share of the work, :class:`_RuledShape`, is cached by con
 the certificate's work ahead of the queries: for each voxel, the run of cells that can hold
 the closest point of any query in it and whether F is convex there for all of them. A query in
 such a settled voxel gets bracketed Newton inside that run from the voxel's first-order model
-of the answer (:meth:`RuledClosest.settle`: about two evaluations, no bounds per query); the
-others take the path above.
+of the answer (:meth:`RuledClosest.settle`: about two evaluations, no bounds per query). A
+voxel no run settles may still have a few candidate intervals (:meth:`_Voxels._candidates`:
+its near cells each convex or monotone for all its queries); its queries get the same Newton
+in each, the nearest kept. The others take the path above.
 """
 
 from __future__ import annotations
@@ -48,6 +50,8 @@ __all__ = ["ruled_direction", "RuledClosest", "solve_ruled"]
 
 _EPS = 1e-300
 _GRID_QUERIES = 2048        # the batch size that builds a surface's voxel grid (see _RuledShape.voxels)
+_CANDIDATES = 4            # a voxel with more candidate intervals is left to the cell search (see _Voxels._candidates)
+_ONE_HOT_COLUMNS = 32       # evaluation as one product up to this many span coefficients (see RuledClosest.evaluate)
 
 
 def ruled_direction(cvs_shape, degree_u: int, degree_v: int, weights, periodic_u: bool,
@@ -91,6 +95,13 @@ def _product_weights(p: int, q: int) -> np.ndarray:
     return w
 
 
+def _net_dots(x, y):
+    """(…, i·j) the dot products x_i·y_j of two nets x (…, i, 3), y (…, j, 3), flattened (the
+    Bernstein product's input: ``_net_dots(x, y) @ W.reshape(-1, k)`` for W of
+    :func:`_product_weights`; two 2-operand products, ~4x faster than one 3-operand einsum)."""
+    return (x @ np.swapaxes(y, -1, -2)).reshape(x.shape[:-2] + (-1,))
+
+
 class _Cells:
     """The v-cells between ``breaks`` (C+1,) and bounds of the strip over each, (C,) arrays,
     from the cells' Bézier nets ``nets`` (C, p+1, 6) (A's then B's coordinates). ``kinks``:
@@ -117,11 +128,11 @@ class _Cells:
         # S_vv nets (C, p−1, 3) of A'' and B'' (none for p = 1: S_vv = 0 on a span)
         self.a2, self.b2 = (p - 1) * np.diff(da, axis=-2) / hh, (p - 1) * np.diff(db, axis=-2) / hh
         self.m_vv = _max_norm(np.concatenate([self.a2, self.b2], axis=-2))
+        self.a1, self.b1 = da, db                                              # S_v nets of A' and B'
+        self.m_v = _max_norm(np.concatenate([da, db], axis=-2))                # |S_v| from above
         self.m_dv = _max_norm(db - da)                                        # |D_v| from above
-        w = _product_weights(p, p - 1)                                        # D·S_v = (1−t)D·A' + tD·B'
-        self.beta = np.maximum(
-            np.abs(np.einsum("...id,...jd,ijk->...k", dd, da, w)).max(axis=-1),
-            np.abs(np.einsum("...id,...jd,ijk->...k", dd, db, w)).max(axis=-1))
+        w = _product_weights(p, p - 1).reshape(-1, 2 * p)                     # D·S_v = (1−t)D·A' + tD·B'
+        self.beta = np.maximum(np.abs(_net_dots(dd, da) @ w).max(axis=-1), np.abs(_net_dots(dd, db) @ w).max(axis=-1))
         self.collapsed = _max_norm(dd) == 0.0                                  # A = B on the whole cell
         self.reach = self._convex_reach()
 
@@ -149,8 +160,10 @@ class _Voxels:
     """A grid of cubic voxels over a ruled surface's bounding box grown by 15 % of its diagonal
     (about ``budget`` voxels), and for each voxel the run of cells (the coarse ones ``times``
     finer) that holds the closest point of every query in it, where F is convex over that run
-    for all of them. (Measured on the biped's ribbon: 8,192 voxels over cells 4 times finer
-    settle ~99 % of queries near it and ~63 % of those in a box around it, built in ~60 ms.)
+    for all of them, or else a few candidate intervals (:meth:`_candidates`). (Measured on the
+    biped's ribbon: 8,192 voxels over cells 4 times finer settle ~99 % of queries near it by a
+    run and the rest by candidates, ~63 % of those in a box around it by a run and ~23 % by
+    candidates, built in ~100 ms.)
 
     Every query in a voxel (centre m, half diagonal δ) is within ``d_c + δ`` of cell c's mid
     ruling (d_c = |m − mid segment|: a ruling of the surface), so within ``min_c d_c + δ`` of
@@ -165,7 +178,8 @@ class _Voxels:
 
     ``lo``/``hi`` (V,) the runs' v-intervals (NaN where the voxel is not settled); Newton's
     start ``start + slope·q`` (V,), (V, 3): the first-order model of the closest v about the
-    centre (see :meth:`_fit_starts`)."""
+    centre (see :meth:`_first_order`). (Views of ``runs`` (V+1, 6), whose last row is the
+    outside's: NaN.)"""
 
     def __init__(self, shape: "_RuledShape", budget: int = 8192, times: int = 4):
         lo, hi, scale = shape.lo, shape.hi, shape.scale
@@ -201,31 +215,99 @@ class _Voxels:
                 if len(k):
                     floor = search._curvature_floor(cells, k, kc, bound[k, kc])
                     settled[k[~(floor - cells.m_vv[kc] * half * (1.0 + 1e-9) > 0.0)]] = False
-        self.lo = np.where(settled, cells.breaks[first], np.nan)
-        self.hi = np.where(settled, cells.breaks[last + 1], np.nan)
-        self.start = cells.mids[np.argmin(low, axis=1)]
-        self.slope = np.zeros((len(m), 3))
-        self._fit_starts(search, np.flatnonzero(settled))
+        # one row per voxel, [lo, hi, start, slope], and a last one (NaN: not settled) that the
+        # index −1 of a query outside the grid picks
+        self.runs = np.full((len(m) + 1, 6), np.nan)
+        self.lo, self.hi, self.start, self.slope = (self.runs[:-1, 0], self.runs[:-1, 1], self.runs[:-1, 2],
+                                                    self.runs[:-1, 3:])
+        self.lo[settled], self.hi[settled] = cells.breaks[first[settled]], cells.breaks[last[settled] + 1]
+        k = np.flatnonzero(settled)
+        self.start[k], self.slope[k] = self._first_order(search, k, cells.mids[np.argmin(low[k], axis=1)],
+                                                         self.lo[k], self.hi[k])
+        self._candidates(search, cells, near, bound, half, convex, settled)
 
-    def _fit_starts(self, search: "RuledClosest", k):
-        """Make ``start`` + ``slope``·q the first-order model of the closest v about the centres
-        of voxels ``k`` (the queries of ``search``: all centres): v* there, and
+    @staticmethod
+    def _first_order(search: "RuledClosest", k, v0, lo, hi):
+        """(start (n,), slope (n, 3)): start + slope·q is the first-order model of the closest v
+        in [lo, hi] (n,) each (F convex there) about the centres of voxels ``k`` (n,) (the queries
+        of ``search``: all centres), from Newton's v0 (n,): v* there, and
         dv*/dq = (S_v − (b/a)·S_t) / (F''/2) (the implicit function theorem on the 2-D
         stationarity; b = 0 where t is held), none at the domain's ends."""
         if not len(k):
-            return
-        v = search.settle(k, self.start[k], self.lo[k], self.hi[k])[1]
+            return np.empty(0), np.empty((0, 3))
+        v = search.settle(k, v0, lo, hi)[1]
         st = search._state(k, v)
         h = st[search._H]
         free = (h > 0.0) & (v > search.vlo) & (v < search.vhi)
         slope = (st[search._SV] - st[search._B] / st[search._DD] * st[search._D]) / np.where(free, h, 1.0)
         slope[:, ~free] = 0.0
-        self.slope[k] = slope.T
-        self.start[k] = v - np.einsum("kd,kd->k", self.slope[k], search.q[k])
+        return v - np.einsum("dk,kd->k", slope, search.q[k]), slope.T
 
-    def starts(self, where, q):
-        """(n,) Newton's start for queries q (n, 3) in voxels ``where`` (n,)."""
-        return self.start[where] + np.einsum("nd,nd->n", self.slope[where], q)
+    def _candidates(self, search: "RuledClosest", cells: _Cells, near, bound, half, convex, settled):
+        """The voxels that one run does not settle, but whose near cells (``near`` (V, C)) are
+        each convex for every query in the voxel (as for a run) or monotone: F'/2 = S_v·(S − q)
+        keeps one sign over the cell for all t and all those queries (a Bernstein bound at the
+        centre, widened by |S_v|·(ρ + δ), see :meth:`RuledClosest._slope_range`). The global
+        minimum then lies on a maximal run of convex near cells in one C¹ piece (F's minimum
+        over its closed interval) or at a break where a near cell where F rises starts a
+        stretch of near cells (after none, or after one where F falls), or ends one after a cell
+        where F falls: those intervals (a point: lo = hi) are the voxel's candidates (at most
+        ``_CANDIDATES``), each solved by Newton kept inside it, the nearest kept.
+
+        Sets ``candidates`` (K, 6) [lo, hi, start, slope] grouped by voxel, and
+        ``candidate_first``/``candidate_count`` (V+1,) (the last entry the outside's: none)."""
+        n_vox = len(settled)
+        u = np.flatnonzero(~settled)
+        g_lo, g_hi = search._slope_ranges(cells, u, half)                      # (U, C)
+        is_near = near[u]
+        rises = is_near & (g_lo > 0.0)
+        falls = is_near & (g_hi < 0.0) & ~rises
+        conv = is_near & ~rises & ~falls & convex[u]
+        k, c = np.nonzero(is_near & ~rises & ~falls & ~conv)                    # the curvature floor's
+        if len(k):
+            floor = search._curvature_floor(cells, u[k], c, bound[u[k], c])
+            conv[k, c] = floor - cells.m_vv[c] * half * (1.0 + 1e-9) > 0.0
+        kind = np.zeros(is_near.shape, dtype=np.int8)                 # 0 far, 1 convex, 2 rises, 3 falls, 4 unknown
+        kind[is_near] = 4
+        kind[conv], kind[rises], kind[falls] = 1, 2, 3
+        ok = ~np.any(kind == 4, axis=1)
+        kind, vox = kind[ok], u[ok]
+        same = cells.piece[1:] == cells.piece[:-1]                   # (C−1,) cell c+1 continues cell c's piece
+
+        def before(x):                  # x of the previous cell in the same piece (False for the first)
+            out = np.zeros_like(x)
+            out[:, 1:] = x[:, :-1] & same
+            return out
+
+        def after(x):
+            out = np.zeros_like(x)
+            out[:, :-1] = x[:, 1:] & same
+            return out
+
+        conv, rises, falls, is_near = kind == 1, kind == 2, kind == 3, kind > 0
+        found = []                                                   # (rows, lo, hi) of each kind
+        r0, c0 = np.nonzero(conv & ~before(conv))                    # convex runs: (row-major: in pairs)
+        r1, c1 = np.nonzero(conv & ~after(conv))
+        found.append((r0, cells.breaks[c0], cells.breaks[c1 + 1]))
+        r, c = np.nonzero(rises & (~before(is_near) | before(falls)))
+        found.append((r, cells.breaks[c], cells.breaks[c]))
+        r, c = np.nonzero(falls & ~after(is_near))
+        found.append((r, cells.breaks[c + 1], cells.breaks[c + 1]))
+        which = np.concatenate([vox[f[0]] for f in found])
+        lo = np.concatenate([f[1] for f in found])
+        hi = np.concatenate([f[2] for f in found])
+        count = np.bincount(which, minlength=n_vox + 1)
+        keep = count[which] <= _CANDIDATES
+        order = np.lexsort((lo, which))
+        order = order[keep[order]]
+        which, lo, hi = which[order], lo[order], hi[order]
+        self.candidate_count = np.where(count <= _CANDIDATES, count, 0)
+        self.candidate_first = np.concatenate([[0], np.cumsum(self.candidate_count)[:-1]])
+        self.candidates = np.zeros((len(which), 6))
+        self.candidates[:, 0], self.candidates[:, 1], self.candidates[:, 2] = lo, hi, lo
+        interval = np.flatnonzero(hi > lo)
+        self.candidates[interval, 2], self.candidates[interval, 3:] = self._first_order(
+            search, which[interval], 0.5 * (lo[interval] + hi[interval]), lo[interval], hi[interval])
 
     def locate(self, q):
         """(N,) the voxel of each query q (N, 3) in the grid's flat order, −1 outside it."""
@@ -258,6 +340,7 @@ class _RuledShape:
             to_power[k, :, sp.first[k]:sp.first[k] + self.p + 1] = sp.coeff[k]
         planes = np.ascontiguousarray(pts.T)                                   # (6, n)
         self.table = (planes @ to_power.reshape(-1, n_cv).T).reshape(6, -1, self.p + 1)
+        self.derived = self._derived_table() if self.n_span * (self.p + 1) <= _ONE_HOT_COLUMNS else None
         self.scale = float(np.abs(cv).max(initial=0.0))
         self.on_surface2 = on_surface_tolerance2(cv)
         # The curves are only C⁰ at a knot of multiplicity >= p (every break of a polyline).
@@ -272,6 +355,20 @@ class _RuledShape:
         self.cells = self._level(8 if self.p > 1 else 1)
         self._finer = {}
         self._voxels = None
+
+    def _derived_table(self):
+        """(18, S·(p+1)) the power coefficients in each span's local x of A, A', A'', D, D', D''
+        (rows, 3 each; derivatives in v), span after span (columns): their values at v are this
+        times the column of x's powers in v's span (see :meth:`RuledClosest.evaluate`)."""
+        p, inv_h = self.p, self.inv_h[:, None]
+        val = self.table.copy()                                                  # (6, S, p+1): A, B
+        val[3:] -= val[:3]                                                       # A, D
+        k = np.arange(1, p + 1, dtype=np.float64)
+        d1 = np.zeros_like(val)
+        d1[..., :p] = val[..., 1:] * k * inv_h
+        d2 = np.zeros_like(val)
+        d2[..., :p] = d1[..., 1:] * k * inv_h
+        return np.concatenate([val[:3], d1[:3], d2[:3], val[3:], d1[3:], d2[3:]]).reshape(18, -1)
 
     def finer(self, times: int) -> _Cells | None:
         """The cells ``times`` finer than :attr:`cells` (None for a polyline: it has no finer)."""
@@ -340,19 +437,37 @@ class RuledClosest:
         return self.shape.finer(times)
 
     # ---- evaluation
-    def evaluate(self, v, at=None):
-        """A, A', A'', D, D', D'' (each (3, n)) at clamped v (n,): Horner on each
+    def evaluate(self, v, at=None, spans=None):
+        """A, A', A'', D, D', D'' (each (3, n)) at clamped v (n,): with few spans one product of
+        :attr:`_RuledShape.derived` and x's powers (zero outside v's span), else Horner on each
         parameter's span coefficients; or, given ``at`` = (level, cells (n,)) and v those
-        cells' middles, gathered from the values there (computed once per level)."""
+        cells' middles, gathered from the values there (computed once per level). ``spans`` =
+        (first, last) (n,) each: the spans to take v's from (on a break, the side of an interval
+        ending there: the derivatives jump at a C⁰ one)."""
         if at is not None:
             level, cells = at
             if level.mid_values is None:
                 level.mid_values = np.concatenate(self.evaluate(level.mids))           # (18, C)
             return tuple(np.take(level.mid_values, cells, axis=1).reshape(6, 3, -1))
         span = np.searchsorted(self.span_breaks, v, side="right") - 1
-        span = np.minimum(np.maximum(span, 0), self.n_span - 1)
+        np.clip(span, 0, self.n_span - 1, out=span)
+        if spans is not None:
+            span = np.minimum(np.maximum(span, spans[0]), spans[1])
         inv_h = self.inv_h[span]
         x = (v - self.span_breaks[span]) * inv_h
+        derived = self.shape.derived
+        if derived is not None:         # few spans: x's powers in their span's column block, one product
+            n = len(v)
+            powers = np.zeros((derived.shape[1], n))
+            flat = powers.reshape(-1)
+            at = span * ((self.p + 1) * n) + np.arange(n)
+            flat[at] = 1.0
+            xk = x
+            for k in range(1, self.p + 1):
+                flat[at + k * n] = xk
+                if k < self.p:
+                    xk = xk * x
+            return tuple((derived @ powers).reshape(6, 3, n))
         coef = np.take(self.table, span, axis=1)                               # (6, n, p+1)
         val = coef[:, :, self.p].copy()
         d1 = np.zeros_like(val)
@@ -371,15 +486,16 @@ class RuledClosest:
     _R, _D, _D1, _SV, _SVV = (slice(8 + 3 * i, 11 + 3 * i) for i in range(5))
     _ROWS = 23
 
-    def _state(self, rows, v, at=None):
+    def _state(self, rows, v, at=None, qt=None, spans=None):
         """What a Newton step needs at v (n,), as (K, n) rows (see ``_V`` …): t the closest
         linear parameter in [0, 1], F = |r|², r = S − q, g = F'/2, h = F''/2 (where t is interior
         the Schur complement c − b²/a, c = |S_v|² + S_vv·r, b = D·S_v + D_v·r, a = |D|²; else c),
-        and the partials D = S_t, D_v, S_v, S_vv."""
-        a, a1, a2, d, d1, d2 = self.evaluate(v, at)
+        and the partials D = S_t, D_v, S_v, S_vv. ``qt`` (3, n): the queries ``rows`` (their
+        columns of :attr:`qt`) when the caller has them at hand; ``spans`` as :meth:`evaluate`'s."""
+        a, a1, a2, d, d1, d2 = self.evaluate(v, at, spans)
         out = np.empty((self._ROWS, len(v)))
         out[self._V] = v
-        w = self.qt[:, rows] - a
+        w = (self.qt[:, rows] if qt is None else qt) - a
         dd = components_dot(d, d)
         live = dd > 1e-300
         dd_safe = np.where(live, dd, 1.0)
@@ -492,24 +608,30 @@ class RuledClosest:
         inside the bracket [lo, hi] that F' narrows (a step that leaves it goes to the bracket's
         end where F' was not seen yet, else halfway there), so no line search; a step below
         1e-6 of the domain (1e-7 within 1e-5 of the coordinate scale from the surface) is taken on
-        the second-order Taylor expansion as in :meth:`newton`. Returns as :meth:`newton`
-        (``converged`` False where 30 steps did not do)."""
+        the second-order Taylor expansion as in :meth:`newton`. Until half the rows are done
+        the done ones wait where they are (evaluated again: cheaper than copying the others
+        out). Returns as :meth:`newton` (``converged`` False where 30 steps did not do)."""
         span = self.vhi - self.vlo
         # (next to the surface the Taylor step's t, linear in dv, errs by ~dv² relative to a
         # distance near 0: there only steps below 1e-7 of the domain)
         tol, taylor, taylor_on = 1e-9 * span, 1e-6 * span, 1e-7 * span
         near2 = self.on_surface2 * 1e12
         n = len(rows)
-        t_out, v_out, f_out = np.empty(n), np.empty(n), np.empty(n)
-        r_out, d_out, sv_out = np.empty((3, n)), np.empty((3, n)), np.empty((3, n))
+        out = None                                  # (t, v, F, r, D, S_v) of every row, once some settle
         converged = np.zeros(n, dtype=bool)
         active = np.arange(n)
+        q_all = qt = self.qt[:, rows]
         lo, hi = np.array(lo, dtype=np.float64), np.array(hi, dtype=np.float64)
         v = np.clip(v0, lo, hi)
+        # the spans of [lo, hi]: at its ends F' is the one-sided derivative from inside
+        spans = tuple(np.clip(np.searchsorted(self.span_breaks, x, side=side) - 1, 0, self.n_span - 1)
+                      for x, side in ((lo, "right"), (hi, "left")))
+        spans_all = spans
         lo_seen = np.zeros(n, dtype=bool)            # whether lo / hi are points F' was seen at
         hi_seen = np.zeros(n, dtype=bool)
-        for _ in range(self.iterations):
-            s = self._state(rows[active], v)
+        last_it = self.iterations - 1
+        for it in range(self.iterations):
+            s = self._state(None, v, qt=qt, spans=spans)
             g, h = s[self._G], s[self._H]
             # the bracket: F' > 0 puts the minimum left of v, F' < 0 right of it
             right, left = g > 0.0, g < 0.0
@@ -528,30 +650,52 @@ class RuledClosest:
                 cand = np.where(flat, v, cand)
                 inside |= flat
             dv = cand - v
+            on = s[self._F] <= self.on_surface2
             small = np.abs(dv) <= np.where(inside, np.where(s[self._F] > near2, taylor, taylor_on), tol)
-            small |= s[self._F] <= self.on_surface2
-            if not small.any():
-                v = cand
+            small |= on
+            if len(active) == n and 2 * np.count_nonzero(small) < n and it < last_it:    # few settle yet: wait
+                v = np.where(small, v, cand) if small.any() else cand     # where they are (no copies)
                 continue
+            if on.any():
+                dv = np.where(on, 0.0, dv)
             every = small.all()
-            k = slice(None) if every else np.flatnonzero(small)
-            dvk = np.where(s[self._F, k] <= self.on_surface2, 0.0, dv[k])
-            t, v_k, f, res, d, sv = self._taylor(s if every else s[:, k], dvk)
-            at = active[k]
-            t_out[at], v_out[at], f_out[at] = t, v_k, f
-            r_out[:, at], d_out[:, at], sv_out[:, at] = res, d, sv
-            converged[at] = True
+            if out is None and len(active) == n:     # every row's result from here (the rest redone)
+                out = list(self._taylor(s, np.where(small, dv, 0.0) if not every else dv))
+            else:
+                if out is None:
+                    out = [np.empty(n), np.empty(n), np.empty(n), np.empty((3, n)), np.empty((3, n)),
+                           np.empty((3, n))]
+                k = slice(None) if every else np.flatnonzero(small)
+                self._scatter(out, active[k], self._taylor(s if every else s[:, k], dv[k]))
+            converged[active[small]] = True
             if every:
                 active = active[:0]
                 break
             keep = np.flatnonzero(~small)
-            active, v, lo, hi, lo_seen, hi_seen = (
-                active[keep], cand[keep], lo[keep], hi[keep], lo_seen[keep], hi_seen[keep])
-        if len(active):                          # (not converged: the last state as it is)
-            t_out[active], v_out[active], f_out[active] = s[self._T], s[self._V], s[self._F]
-            r_out[:, active], d_out[:, active], sv_out[:, active] = s[self._R], s[self._D], s[self._SV]
-        pos = r_out + self.qt[:, rows]
-        return t_out, v_out, pos.T, f_out, converged, d_out.T, sv_out.T
+            active, v, lo, hi, lo_seen, hi_seen, qt = (
+                active[keep], cand[keep], lo[keep], hi[keep], lo_seen[keep], hi_seen[keep], qt[:, keep])
+            spans = (spans[0][keep], spans[1][keep])
+        if len(active):                          # (not converged: the last point as it is)
+            last = self._taylor(self._state(None, v, qt=qt, spans=spans), np.zeros(len(active)))
+            if out is None:
+                out = list(last)
+            else:
+                self._scatter(out, active, last)
+        # a result on a C⁰ break where its interval ends: the partials of the span after it, as
+        # everywhere else (the bracket wanted the one-sided derivative from inside)
+        span = np.searchsorted(self.span_breaks, out[1], side="right") - 1
+        moved = np.flatnonzero((span > spans_all[1]) & (span < self.n_span))
+        if len(moved):
+            self._scatter(out, moved, self._taylor(self._state(rows[moved], out[1][moved]), np.zeros(len(moved))))
+        t, v, f, res, d, sv = out
+        pos = res + q_all
+        return t, v, pos.T, f, converged, d.T, sv.T
+
+    @staticmethod
+    def _scatter(out, at, part):
+        """Put the results ``part`` (t, v, F, r, D, S_v) of rows ``at`` into ``out`` (all rows)."""
+        for x, y in zip(out, part):
+            x[..., at] = y
 
     def _taylor(self, s, dv):
         """The state ``s`` (K, n) moved by dv (n,) on its second-order Taylor expansion (t
@@ -627,6 +771,25 @@ class RuledClosest:
         floor = curv - schur * (1.0 + 1e-9) - 1e-12 * (1.0 + np.abs(curv))    # roundoff allowance
         return np.where(ok, floor, -np.inf)
 
+    def _slope_ranges(self, level, rows, half):
+        """(n, C), (n, C) bounds on F'/2 = S_v·(S − q) over each cell of ``level``, for every t in
+        [0, 1] and every query within ``half`` of the queries m of ``rows``: S_v·(M(t) − m) (M(t)
+        the mid segment) is a Bernstein polynomial in (t, v) whose coefficients (over the S_v net
+        i) are A'_i·(A_mid − m), B'_i·(B_mid − m) and [A'_i·(B_mid − m) + B'_i·(A_mid − m)]/2 (affine
+        in m: one product per cell); the rest is within |S_v|·(ρ + half) (|S − M(t)| <= ρ), the
+        roundoff (~1e-16·|S_v|·|m|) within |S_v|·pad."""
+        qt = self.qt[:, rows]
+        a1, b1, am, bm = level.a1, level.b1, level.a_mid[:, None, :], level.b_mid[:, None, :]
+        const = np.concatenate([np.sum(a1 * am, -1), np.sum(b1 * bm, -1),
+                                0.5 * (np.sum(a1 * bm, -1) + np.sum(b1 * am, -1))], axis=1)    # (C, 3p)
+        nets = np.concatenate([a1, b1, 0.5 * (a1 + b1)], axis=1)                                 # (C, 3p, 3)
+        slack = level.m_v * (level.rho + half + self.pad) * (1.0 + 1e-9)
+        lo, hi = np.empty((len(slack), len(rows))), np.empty((len(slack), len(rows)))
+        for c in range(len(slack)):
+            coef = const[c][:, None] - nets[c] @ qt                                               # (3p, n)
+            lo[c], hi[c] = coef.min(axis=0) - slack[c], coef.max(axis=0) + slack[c]
+        return lo.T, hi.T
+
     @staticmethod
     def _cell_of(level, v):
         """(n,) the cell of ``level`` holding each v (the right one on a break)."""
@@ -670,30 +833,48 @@ class RuledClosest:
     def global_search(self, rows):
         """The global minimum for queries ``rows``: (t, v, pos, F, certified, S_t, S_v) as
         :meth:`newton`. A query in a settled voxel (:class:`_Voxels`) gets Newton kept inside
-        its voxel's run of cells, from the voxel's start; the others (and any that does not
-        converge) :meth:`cell_search_all`."""
+        its voxel's run of cells, from the voxel's start; one in a voxel with candidates gets it
+        inside each candidate (the nearest kept); the others (and any that does not converge)
+        :meth:`cell_search_all`."""
         vox = self.shape.voxels(len(rows))
         if vox is None:
             return self.cell_search_all(rows)
-        where = vox.locate(self.q[rows])
-        lo = np.where(where >= 0, vox.lo[where], np.nan)
-        easy = np.flatnonzero(~np.isnan(lo))
-        if not len(easy):
-            return self.cell_search_all(rows)
-        w = where[easy]
-        out = list(self.settle(rows[easy], vox.starts(w, self.q[rows[easy]]), lo[easy], vox.hi[w]))
-        if len(easy) == len(rows) and out[4].all():
-            return tuple(out)
-        hard = np.flatnonzero(np.isnan(lo))
-        if not out[4].all():
-            hard = np.sort(np.concatenate([hard, easy[~out[4]]]))
-        sub = self.cell_search_all(rows[hard])
-        full = []
+        q = self.q[rows]
+        where = vox.locate(q)
+        run = vox.runs[where]                                                  # (n, 6), NaN: not settled
+        open_ = np.isnan(run[:, 0])
+        if open_.any():              # (settle takes them too, held at one point: one evaluation, no copies)
+            run[open_] = (self.vlo, self.vlo, self.vlo, 0.0, 0.0, 0.0)
+        start = run[:, 2] + np.einsum("nd,nd->n", run[:, 3:], q)
+        out = self.settle(rows, start, run[:, 0], run[:, 1])
+        hard = np.flatnonzero(open_ | ~out[4])
+        if len(hard):
+            hard = self._settle_candidates(vox, rows, hard, where[hard], out)
+        if len(hard):
+            for x, y in zip(out, self.cell_search_all(rows[hard])):
+                x[hard] = y
+        return out
+
+    def _settle_candidates(self, vox, rows, hard, where, out):
+        """For the open rows ``hard`` (of ``rows``) in voxels ``where`` with candidates (see
+        :meth:`_Voxels._candidates`): Newton kept inside each candidate, the nearest kept, into
+        ``out`` (as :meth:`global_search` returns). Returns the rows still open."""
+        count = vox.candidate_count[where]
+        some = count > 0
+        if not some.any():
+            return hard
+        at, count = hard[some], count[some]
+        pair = np.repeat(np.arange(len(at)), count)                            # each pair's row of ``at``
+        first = np.cumsum(count) - count
+        which = vox.candidate_first[where[some]][pair] + np.arange(len(pair)) - first[pair]
+        cand = vox.candidates[which]
+        qp = self.q[rows[at]][pair]
+        sub = self.settle(rows[at][pair], cand[:, 2] + np.einsum("nd,nd->n", cand[:, 3:], qp), cand[:, 0], cand[:, 1])
+        best = np.lexsort((sub[3], pair))[first]                              # each row's nearest pair
         for x, y in zip(out, sub):
-            z = np.empty((len(rows),) + x.shape[1:], dtype=x.dtype)
-            z[easy], z[hard] = x, y
-            full.append(z)
-        return tuple(full)
+            x[at] = y[best]
+        out[4][at] = np.logical_and.reduceat(sub[4], first)
+        return np.sort(np.concatenate([hard[~some], at[~out[4][at]]]))
 
     def cell_search_all(self, rows):
         """Newton from the middle of the cell whose mid segment comes nearest, for queries
@@ -716,8 +897,9 @@ class RuledClosest:
     def cell_search(self, level, rows, v, f):
         """For queries ``rows`` whose result (v, F = dist² ``f``) the certificate left open: the
         minimum over every cell of ``level`` that may hold a closer point, each by Newton kept
-        inside the cell. A cell's minimum is exact where F is convex on it; elsewhere
-        F >= F(v*) − |m|·h² on the cell (v* its constrained minimum, m < 0 the floor of F''/2,
+        inside the cell (:meth:`settle`'s bracket: it ends where F' changes sign from − to +, or
+        at an end F' points out of). A cell's minimum is exact where F is convex on it; elsewhere
+        F >= F(v*) − |m|·h² on the cell (v* that point, m < 0 the floor of F''/2,
         h its width), which rules it out when that stays above the best. Returns (t, v, pos, F,
         certified, S_t, S_v) for ``rows``, the best of the cells (``certified`` where every
         cell is settled)."""
@@ -726,7 +908,7 @@ class RuledClosest:
         near[np.arange(len(rows)), self._cell_of(level, v)] = True              # the result's own
         k, c = np.nonzero(near)                                                 # row by row
         lo, hi = level.breaks[c], level.breaks[c + 1]
-        t, v, pos, fc, conv, s_t, s_v = self.newton(rows[k], level.mids[c], bounds=(lo, hi), at=(level, c))
+        t, v, pos, fc, conv, s_t, s_v = self.settle(rows[k], level.mids[c], lo, hi)
         floor = self._curvature_floor(level, rows[k], c, low[k, c])
         lower = np.where(floor > 0.0, fc, fc - np.maximum(-floor, 0.0) * (hi - lo) ** 2)
         lower[~conv] = -np.inf

@@ -365,3 +365,149 @@ def test_the_surface_cache_follows_the_content():
     _, _, _, d1 = nb.closest_point_on_surface(cvs, ku, kv, du, dv, q)
     assert np.all(d1 <= _brute(_dense_points(cvs, ku, kv, du, dv, 201), q) + 1e-12)
     assert not np.allclose(d0, d1)
+
+
+def _long_ribbon():
+    """A cubic ribbon of 14 spans (17 CVs): more span coefficients than one product takes,
+    so :meth:`RuledClosest.evaluate` runs Horner."""
+    s = _spine(17, 0.4)
+    return np.stack([s - [0, 0, 0.5], s + [0, 0, 0.5]]), nb.uniform_maya_knots(2, 1), nb.uniform_maya_knots(17, 3), 1, 3
+
+
+@pytest.mark.parametrize("make", [_ribbon, _kinked, _bilinear, _long_ribbon])
+def test_evaluate_matches_the_curve_derivatives(make):
+    """A, A', A'', D, D', D'' from either evaluation (one product with few spans, Horner with
+    many) equal :func:`nb.curve_derivatives` of the two rows (the right span on a break)."""
+    search, rows_cv, knots, degree = _search_of(make, np.zeros((1, 3)))
+    assert (search.shape.derived is None) == (make is _long_ribbon)
+    lo, hi = nb.knot_domain(knots, degree)
+    v = np.concatenate([np.random.default_rng(3).uniform(lo, hi, 500), search.span_breaks])
+    a = nb.curve_derivatives(rows_cv[0], knots, degree, v, 2)
+    d = nb.curve_derivatives(rows_cv[1], knots, degree, v, 2) - a
+    got = np.stack(search.evaluate(v))                                       # (6, 3, n)
+    want = np.concatenate([a, d]).transpose(0, 2, 1)
+    np.testing.assert_allclose(got[:, :, :-1], want[:, :, :-1], atol=1e-11)
+    np.testing.assert_allclose(got[:3, :, -1], want[:3, :, -1], atol=1e-11)       # the domain's end
+
+
+def test_the_long_ribbon_vs_brute_force():
+    """The Horner evaluation end to end: a big batch on the 14-span ribbon is never farther
+    than a dense brute force and agrees with the cell search."""
+    q = _grid_queries(_long_ribbon, np.random.default_rng(8))
+    search, rows_cv, knots, degree = _search_of(_long_ribbon, q)
+    everyone = np.arange(len(q))
+    f = search.global_search(everyone)[3]
+    np.testing.assert_allclose(np.sqrt(f), np.sqrt(search.cell_search_all(everyone)[3]), atol=2e-10)
+    assert np.all(np.sqrt(f) <= _curve_brute(rows_cv, knots, degree, q) + 1e-12)
+
+
+def _candidate_voxels(make):
+    search, rows_cv, knots, degree = _search_of(make, np.zeros((1, 3)))
+    vox = search.shape.voxels(nc._GRID_QUERIES)
+    return search, rows_cv, knots, degree, vox, np.flatnonzero(vox.candidate_count[:-1])
+
+
+@pytest.mark.parametrize("make", GRID_SURFACES)
+def test_candidate_voxels_hold_the_minimum(make):
+    """For queries drawn in voxels with candidates (inside, on faces and corners): the dense
+    brute-force minimum of F over the whole domain (exact in t for each v) is matched within
+    the voxel's candidates, F has no negative second difference on each candidate interval,
+    and the voxel is not also settled by a run."""
+    rng = np.random.default_rng(6)
+    search, rows_cv, knots, degree, vox, ok = _candidate_voxels(make)
+    assert len(ok) > 0
+    assert np.all(np.isnan(vox.lo[ok])) and np.all(vox.candidate_count <= nc._CANDIDATES)
+    pick = rng.choice(ok, size=min(150, len(ok)), replace=False)
+    corner = rng.integers(0, 2, size=(len(pick), 3)).astype(float)
+    frac = np.where(rng.uniform(size=(len(pick), 1)) < 0.3, corner, rng.uniform(0, 1, size=(len(pick), 3)))
+    q = vox.origin + (np.stack(np.unravel_index(pick, vox.dims), -1) + frac) * vox.size
+    lo_d, hi_d = nb.knot_domain(knots, degree)
+    vs = np.linspace(lo_d, hi_d, 8001)
+    a, b = nb.curve_point(rows_cv[0], knots, degree, vs), nb.curve_point(rows_cv[1], knots, degree, vs)
+    d = b - a
+    dd = np.maximum(np.sum(d * d, -1), 1e-300)
+    w = q[:, None, :] - a[None]
+    t = np.clip(np.sum(w * d, -1) / dd, 0, 1)
+    r = w - t[..., None] * d
+    fv = np.sum(r * r, -1)                                                  # (n, 8001) F(v)
+    best_in = np.full(len(pick), np.inf)
+    for j in range(nc._CANDIDATES):
+        has = vox.candidate_count[pick] > j
+        cand = vox.candidates[vox.candidate_first[pick] + np.minimum(j, vox.candidate_count[pick] - 1)]
+        lo, hi = cand[:, 0], cand[:, 1]
+        in_cand = has[:, None] & (vs[None] >= lo[:, None] - 1e-12) & (vs[None] <= hi[:, None] + 1e-12)
+        best_in = np.minimum(best_in, np.where(in_cand, fv, np.inf).min(axis=1))
+        at_point = has & (hi == lo)            # a point candidate (on a break): F there, exact in t
+        if at_point.any():
+            qa = q[at_point]
+            pa, pb = nb.curve_point(rows_cv[0], knots, degree, lo[at_point]), nb.curve_point(rows_cv[1], knots, degree,
+                                                                                              lo[at_point])
+            dp = pb - pa
+            tp = np.clip(np.sum((qa - pa) * dp, -1) / np.maximum(np.sum(dp * dp, -1), 1e-300), 0, 1)
+            rp = qa - pa - tp[:, None] * dp
+            best_in[at_point] = np.minimum(best_in[at_point], np.sum(rp * rp, -1))
+        second = fv[:, 2:] - 2 * fv[:, 1:-1] + fv[:, :-2]
+        inner = in_cand[:, 2:] & in_cand[:, :-2] & (hi > lo)[:, None]
+        assert np.all(second[inner] >= -1e-13 * (1.0 + fv[:, 1:-1][inner]))
+    # (a minimum between two samples is matched by a sample in the candidate within ~|F'|·dv)
+    assert np.all(best_in <= fv.min(axis=1) + 1e-12)
+
+
+@pytest.mark.parametrize("make", GRID_SURFACES)
+def test_queries_in_candidate_voxels_vs_brute_force(make):
+    """Queries in voxels with candidates are certified by them (no cell search), never farther
+    than a dense brute force, and as near as the cell search (to roundoff)."""
+    rng = np.random.default_rng(12)
+    _, rows_cv, knots, degree, vox, ok = _candidate_voxels(make)
+    pick = rng.choice(ok, size=nc._GRID_QUERIES)
+    q = vox.origin + (np.stack(np.unravel_index(pick, vox.dims), -1) + rng.uniform(0, 1, (len(pick), 3))) * vox.size
+    search, *_ = _search_of(make, q)
+    everyone = np.arange(len(q))
+    called = []
+    real = search.cell_search_all
+    search.cell_search_all = lambda rows: called.append(len(rows)) or real(rows)
+    t, v, pos, f, certified, s_t, s_v = search.global_search(everyone)
+    search.cell_search_all = real
+    assert certified.all() and sum(called) <= len(q) // 100          # (the odd one that does not converge)
+    assert np.all(np.sqrt(f) <= _curve_brute(rows_cv, knots, degree, q) + 1e-12)
+    np.testing.assert_allclose(np.sqrt(f), np.sqrt(search.cell_search_all(everyone)[3]), atol=2e-10)
+    np.testing.assert_allclose(np.sum((pos - q) ** 2, -1), f, atol=1e-12)
+
+
+def _f_along(rows_cv, knots, degree, q, vs):
+    """(n, m) F(v) = min_t |S(t, v) − q|² at the samples vs (m,) (exact in t)."""
+    a, b = nb.curve_point(rows_cv[0], knots, degree, vs), nb.curve_point(rows_cv[1], knots, degree, vs)
+    d = b - a
+    w = q[:, None, :] - a[None]
+    t = np.clip(np.sum(w * d, -1) / np.maximum(np.sum(d * d, -1), 1e-300), 0, 1)
+    return np.sum((w - t[..., None] * d) ** 2, -1)
+
+
+def test_settle_on_an_interval_ending_at_a_kink():
+    """On the kinked ribbon (C⁰ at v = 1), settle kept inside [0, 1] from its end v = 1, for
+    queries where F rises into the kink from the left but falls after it (F' jumps there): the
+    minimum of F over [0, 1] (F' at the end from the left span, not the right one's), and a
+    result on the kink reports the right span's partials, as everywhere else."""
+    rng = np.random.default_rng(2)
+    cvs, ku, kv, du, dv = _kinked()
+    corner = nb.surface_point(cvs, ku, kv, du, dv, np.array([0.5]), np.array([1.0]))
+    q = corner + rng.uniform(-0.6, 0.6, size=(4000, 3))
+    search, rows_cv, knots, degree = _search_of(_kinked, q)
+    h = 1e-6
+    f3 = _f_along(rows_cv, knots, degree, q, np.array([1.0 - h, 1.0, 1.0 + h]))
+    vs = np.linspace(0.0, 1.0, 4001)
+    fv = _f_along(rows_cv, knots, degree, q, vs)
+    convex = np.all(fv[:, 2:] - 2 * fv[:, 1:-1] + fv[:, :-2] >= -1e-13, axis=1)
+    pick = np.flatnonzero((f3[:, 1] > f3[:, 0]) & (f3[:, 2] < f3[:, 1]) & convex)
+    assert len(pick) >= 20
+    n = len(pick)
+    t, v, pos, f, conv, s_t, s_v = search.settle(pick, np.ones(n), np.zeros(n), np.ones(n))
+    assert conv.all() and np.all(v < 1.0)
+    assert np.all(f <= fv[pick].min(axis=1) + 1e-12)
+    # a query whose minimum over [0, 1] is the kink itself: the partials are the right span's
+    right = 0.5 * (nb.curve_derivative(rows_cv[0], knots, degree, np.array([1.0])) +
+                   nb.curve_derivative(rows_cv[1], knots, degree, np.array([1.0])))
+    probe, *_ = _search_of(_kinked, corner + 1e-3 * right)
+    r = probe.settle(np.array([0]), np.zeros(1), np.zeros(1), np.ones(1))
+    assert r[1][0] == 1.0
+    np.testing.assert_allclose(r[6], right, atol=1e-9)
