@@ -20,8 +20,8 @@ from math import comb
 
 import numpy as np
 
-from autorig.math.nurbs import (_EPS, _derivative_coeffs, _homogeneous, _Knots, _prepare, _sample_params, _span_polys,
-                                basis_functions, clamp_parameter, surface_derivatives, surface_point)
+from autorig.math.nurbs import (_EPS, _derivative_coeffs, _homogeneous, _Knots, _prepare, _sample_params, _span_of,
+                                _span_polys, basis_functions, clamp_parameter, surface_derivatives, surface_point)
 
 
 @lru_cache(maxsize=256)
@@ -112,6 +112,18 @@ def on_surface_tolerance2(cvs) -> float:
     return (1e-11 * max(float(cvs.max(initial=0.0)), -float(cvs.min(initial=0.0)))) ** 2
 
 
+#: Solves per round of the general search's restarts (see SurfaceSearch.full_search_off).
+_ROUND_ROWS = 128
+
+#: The rounds of Newton's line search (see :meth:`SurfaceSearch.newton`), made once: (Newton
+#: candidate or descent (K,) bool, step factors (K,)) — the full step, the expansions of a
+#: crawling row, half the step, then the mixed round and the short descent steps.
+_LINE_SEARCH = ((np.ones(1, dtype=bool), np.ones(1)), (np.ones(2, dtype=bool), np.array([2.0, 4.0])),
+                (np.ones(1, dtype=bool), np.array([0.5])),
+                (np.arange(10) < 5, 2.0 ** np.r_[-2:-7:-1, 2:-3:-1]),
+                (np.zeros(20, dtype=bool), 2.0 ** np.arange(-3, -23, -1)))
+
+
 class SurfaceSearch:
     """Closest-point search state of one batch of queries against one surface.
 
@@ -141,7 +153,7 @@ class SurfaceSearch:
         self.bv = _sample_params(knots_v, degree_v, self.pieces_v)
         (self.ulo, self.uhi), (self.vlo, self.vhi) = (self.ku.lo, self.ku.hi), (self.kv.lo, self.kv.hi)
         self._boxes = None
-        self._piece_nets = None         # Bézier nets of the cells' pieces (see _doubtful_pieces)
+        self._piece_nets = None         # Bézier nets of the cells' pieces, made per cell (see _doubtful_pieces)
         self.grid_partials = None       # a constant polynomial surface's sample partials (see grid)
         self._columns = self._poly_columns = None    # gather layouts, made on first use
         # Squared distance below which a result is the query itself up to roundoff: the
@@ -193,8 +205,7 @@ class SurfaceSearch:
         nv = len(self.bv) - 1
 
         def locate(x, breaks, degree):
-            # (minimum/maximum: np.clip on integers costs several times more here)
-            cell = np.minimum(np.maximum(np.searchsorted(breaks, x, side="right") - 1, 0), len(breaks) - 2)
+            cell = _span_of(x, breaks)
             inv_h = 1.0 / (breaks[cell + 1] - breaks[cell])
             t = (x - breaks[cell]) * inv_h
             powers = np.zeros((3, degree + 1, len(x)))           # d^k/dx^k of (1, t, t², …)
@@ -220,7 +231,7 @@ class SurfaceSearch:
         (S·3·(p+1), p+1) @ (p+1, n) product, then each row's span picked."""
         sp = _span_polys(kn)
         p, n_span, n = kn.degree, len(sp.inv_h), len(x)
-        s = np.minimum(np.maximum(np.searchsorted(sp.breaks, x, side="right") - 1, 0), n_span - 1)
+        s = _span_of(x, sp.breaks)
         inv_h = sp.inv_h[s]
         t = (x - sp.breaks[s]) * inv_h
         powers = np.empty((p + 1, n))
@@ -466,12 +477,12 @@ class SurfaceSearch:
                                ab + ca.max(axis=1) + cb.max(axis=1) + ra * rb)
                 continue
             if "s0" not in forms:
-                s0 = nets.mean(axis=1)
+                s0 = np.einsum("mqd->md", nets) / qn        # the mean (einsum: a faster sum here)
                 spread = nets - s0[:, None]
                 forms["s0"] = (s0, np.sqrt(np.einsum("mqd,mqd->mq", spread, spread).max(axis=1)))
             s0, rad_s = forms["s0"]
             field = field_of[name]().reshape(m, qn, d)
-            mean = field.mean(axis=1)
+            mean = np.einsum("mqd->md", field) / qn
             e = field - mean[:, None]
             k = np.einsum("md,mqd->mq", mean, nets) + np.einsum("mqd,md->mq", e, s0)
             forms[name] = (k, e, mean, np.sqrt(np.einsum("mqd,mqd->mq", e, e).max(axis=1)) * rad_s)
@@ -550,9 +561,8 @@ class SurfaceSearch:
         spanned by both (its Hessian positive definite on each of its cells: 2, or 4 for a
         diagonal neighbour). A converged result is then the only minimum there, so the cell
         holds no closer point."""
-        nu, nv = len(self.bu) - 1, len(self.bv) - 1
-        ou = np.clip(np.searchsorted(self.bu, u[rows], side="right") - 1, 0, nu - 1)
-        ov = np.clip(np.searchsorted(self.bv, v[rows], side="right") - 1, 0, nv - 1)
+        nv = len(self.bv) - 1
+        ou, ov = _span_of(u[rows], self.bu), _span_of(v[rows], self.bv)
         cu, cv_ = np.divmod(cells, nv)
         crease_u, crease_v = self._creases()          # (f is convex across no crease)
         near = ((np.abs(cu - ou) <= 1) & (np.abs(cv_ - ov) <= 1) & ~((cu != ou) & crease_u[np.maximum(cu, ou)])
@@ -670,8 +680,11 @@ class SurfaceSearch:
         ulo, uhi, vlo, vhi = self.ulo, self.uhi, self.vlo, self.vhi
         if cell is None:
             wrap_u, wrap_v = self.periodic_u, self.periodic_v
-            clamp_u = lambda x, at: clamp_parameter(x, knots_u, degree_u, wrap_u)  # noqa: E731
-            clamp_v = lambda x, at: clamp_parameter(x, knots_v, degree_v, wrap_v)  # noqa: E731
+            # (np.minimum/np.maximum: np.clip costs several times more on small arrays)
+            clamp_u = ((lambda x, at: clamp_parameter(x, knots_u, degree_u, True)) if wrap_u  # noqa: E731
+                       else (lambda x, at: np.minimum(np.maximum(x, ulo), uhi)))
+            clamp_v = ((lambda x, at: clamp_parameter(x, knots_v, degree_v, True)) if wrap_v  # noqa: E731
+                       else (lambda x, at: np.minimum(np.maximum(x, vlo), vhi)))
             at_lo_u = lambda x, at: x <= ulo  # noqa: E731
             at_hi_u = lambda x, at: x >= uhi  # noqa: E731
             at_lo_v = lambda x, at: x <= vlo  # noqa: E731
@@ -683,13 +696,13 @@ class SurfaceSearch:
             c_uhi = np.where(c_uhi < uhi, np.nextafter(c_uhi, -np.inf), c_uhi)
             c_vhi = np.where(c_vhi < vhi, np.nextafter(c_vhi, -np.inf), c_vhi)
             wrap_u = wrap_v = False
-            clamp_u = lambda x, at: np.clip(x, c_ulo[at], c_uhi[at])  # noqa: E731
-            clamp_v = lambda x, at: np.clip(x, c_vlo[at], c_vhi[at])  # noqa: E731
+            clamp_u = lambda x, at: np.minimum(np.maximum(x, c_ulo[at]), c_uhi[at])  # noqa: E731
+            clamp_v = lambda x, at: np.minimum(np.maximum(x, c_vlo[at]), c_vhi[at])  # noqa: E731
             at_lo_u = lambda x, at: x <= c_ulo[at]  # noqa: E731
             at_hi_u = lambda x, at: x >= c_uhi[at]  # noqa: E731
             at_lo_v = lambda x, at: x <= c_vlo[at]  # noqa: E731
             at_hi_v = lambda x, at: x >= c_vhi[at]  # noqa: E731
-        dot = lambda a, b: np.einsum("...i,...i->...", a, b)  # noqa: E731
+        dot = lambda a, b: np.einsum("nd,nd->n", a, b)  # noqa: E731
         everyone = np.arange(len(idx))
         u = np.array(clamp_u(np.asarray(u, dtype=np.float64), everyone), dtype=np.float64)
         v = np.array(clamp_v(np.asarray(v, dtype=np.float64), everyone), dtype=np.float64)
@@ -720,6 +733,7 @@ class SurfaceSearch:
             scale_u, scale_v = np.maximum(suu, _EPS), np.maximum(svv, _EPS)
             du = np.where(newton, (c * g_u - b * g_v) / dets, g_u / scale_u)
             dv = np.where(newton, (a * g_v - b * g_u) / dets, g_v / scale_v)
+            curved = newton
             if not newton.all():
                 # Not positive definite: the Gauss-Newton step (the metric's inverse on the
                 # gradient: a descent step that follows a valley where S_u and S_v are nearly
@@ -727,18 +741,27 @@ class SurfaceSearch:
                 # the metric is singular too (S_u ∥ S_v, or 0 on a pole).
                 metric = suu * svv - s_uv * s_uv
                 gauss = ~newton & (metric > 1e-12 * suu * svv) & (metric > _EPS)
-                if np.any(gauss):
+                if gauss.any():
                     mets = np.where(gauss, metric, 1.0)
                     du = np.where(gauss, (svv * g_u - s_uv * g_v) / mets, du)
                     dv = np.where(gauss, (suu * g_v - s_uv * g_u) / mets, dv)
+                # No tangent at all along one direction (S_u = 0: rows that coincide; S_v = 0 on
+                # a pole): Newton along the other alone, by its own curvature (the scaled descent
+                # step ignores the curvature term S_vv·r and crawls toward a far query's foot),
+                # and no step along the first (it moves no point; its gradient is roundoff).
+                lone_v = ~newton & ~gauss & (suu <= _EPS) & (c > _EPS)
+                lone_u = ~newton & ~gauss & (svv <= _EPS) & (a > _EPS) & ~lone_v
+                if (lone_u | lone_v).any():
+                    du = np.where(lone_u, g_u / np.where(lone_u, a, 1.0), np.where(lone_v, 0.0, du))
+                    dv = np.where(lone_v, g_v / np.where(lone_v, c, 1.0), np.where(lone_u, 0.0, dv))
+                    curved = newton | lone_u | lone_v
             hold_u = ~wrap_u & ((at_lo_u(ua, active) & (g_u > 0)) | (at_hi_u(ua, active) & (g_u < 0)))
             hold_v = ~wrap_v & ((at_lo_v(va, active) & (g_v > 0)) | (at_hi_v(va, active) & (g_v < 0)))
-            curved = newton
-            if np.any(hold_u | hold_v):
+            if (hold_u | hold_v).any():
                 dv = np.where(hold_u, np.where(c > _EPS, g_v / np.where(c > _EPS, c, 1.0), g_v / scale_v), dv)
                 du = np.where(hold_v, np.where(a > _EPS, g_u / np.where(a > _EPS, a, 1.0), g_u / scale_u), du)
                 du, dv = np.where(hold_u, 0.0, du), np.where(hold_v, 0.0, dv)
-                curved = np.where(hold_u, (c > _EPS) | hold_v, np.where(hold_v, a > _EPS, newton))
+                curved = np.where(hold_u, (c > _EPS) | hold_v, np.where(hold_v, a > _EPS, curved))
             # Converged: a Newton step below 1e-6 of the domain leaves the parameter off by
             # ~(1e-6)² (quadratic convergence). Such a step is taken on the second-order Taylor
             # expansion at hand (error ~step³ ≤ 1e-18 of the domain) instead of a new evaluation.
@@ -788,12 +811,7 @@ class SurfaceSearch:
             # and four times its step too.
             size = np.maximum(np.abs(du) / tol_u, np.abs(dv) / tol_v)
             crawl = (size > 0.7 * last[active]) & (iteration >= 3)
-            rounds = [(np.ones(1, dtype=bool), np.ones(1))]
-            if np.any(crawl):
-                rounds.append((np.ones(2, dtype=bool), np.array([2.0, 4.0])))
-            rounds += [(np.ones(1, dtype=bool), np.array([0.5])),
-                       (np.arange(10) < 5, 2.0 ** np.r_[-2:-7:-1, 2:-3:-1]),
-                       (np.zeros(20, dtype=bool), 2.0 ** np.arange(-3, -23, -1))]
+            rounds = _LINE_SEARCH if crawl.any() else _LINE_SEARCH[:1] + _LINE_SEARCH[2:]
             for newton_try, factor in rounds:
                 expand = factor[0] > 1.0
                 rows = np.flatnonzero(crawl) if expand else trying
@@ -854,9 +872,10 @@ class SurfaceSearch:
         point (:meth:`doubtful_cells`: its bounds come nearer than the result and it may hold
         a minimum at all), Newton again from that cell's nearest sample, keeping the closest
         result; last, a solve kept inside each of the (at most two) most doubtful cells left,
-        the result's own cells included when f is not provably convex there, and (a constant
+        the result's own cells included when f is not provably convex there, and (a
         polynomial surface) inside the nearest pieces of every cell still in doubt
-        (:meth:`_doubtful_pieces`): a cell can hold several basins of f.
+        (:meth:`_doubtful_pieces`): a cell can hold several basins of f. An animated surface's
+        cells get the minimum tests of :meth:`doubtful_cells` only there, for the pairs left.
         """
         gu, gv, d2 = self.grid(idx)
         best = np.argmin(d2, axis=-1)
@@ -891,28 +910,53 @@ class SurfaceSearch:
         # gets closer, so cells ruled out for the first result stay ruled out). A second pass
         # then minimizes over the cells still in doubt whose bounds come nearest (Newton kept
         # inside the cell, from its centre): a start in a cell can slide into another basin.
-        # All queries of a round go through one batched solve.
+        # All queries of a round go through one batched solve; a round of few queries takes
+        # each one's several nearest doubtful cells at once (up to _ROUND_ROWS solves: below
+        # that a solve costs about as much for one row as for all), so it ends in fewer
+        # rounds, with the same cells left unvisited (those whose bound cannot beat the result).
         lb, candidates = self.doubtful_cells(idx, u, v, pos, np.sqrt(dist2), converged)  # (n, C)
         own = self.own_patches(u, v)
         member = ((gu[None, :] >= self.bu[:-1, None, None]) & (gu[None, :] <= self.bu[1:, None, None])
                   & (gv[None, :] >= self.bv[None, :-1, None]) & (gv[None, :] <= self.bv[None, 1:, None]))
         member = member.reshape(nu * nv, -1)                                    # (C, K) sample in cell
-        # A constant polynomial surface's in-cell pass ends with solves inside pieces of every
-        # cell still in doubt (visited or not; see _doubtful_pieces), in its last round's solve.
-        pieces = self.w is None and self.cv.ndim == 3
+        # A polynomial surface's in-cell pass ends with solves inside pieces of every cell
+        # still in doubt (visited or not; see _doubtful_pieces), in its last round's solve.
+        pieces = self.w is None
         for inside, rounds in ((False, nu * nv), (True, 2)):
+            if inside and pieces and self.cv.ndim == 4:
+                # An animated surface's cells had no minimum tests (per-pair forms cost more
+                # than the restarts they save); the few pairs still in doubt get them here, so
+                # the in-cell solves and pieces go to cells that can hold a closer minimum.
+                dist = np.sqrt(dist2)
+                rows, cells = np.nonzero(candidates & (lb < (dist - 1e-10 * (1.0 + dist))[:, None]))
+                if len(rows):
+                    drop = self._no_minimum_in_cell(rows, cells, self.q[idx[rows]])
+                    test = np.flatnonzero(~drop & converged[rows])
+                    drop[test] = self._convex_around_result(idx, u, v, rows[test], cells[test])
+                    candidates[rows[drop], cells[drop]] = False
             # restarts from samples of the result's own cells would only find it again; the
             # in-cell pass looks into them too when they are in doubt
             visited = own & ~candidates if inside else own.copy()
-            for k in range(rounds):
+            k = 0                                       # cells taken per query so far, at most
+            while k < rounds:
                 dist = np.sqrt(dist2)
                 below = candidates & (lb < (dist - 1e-10 * (1.0 + dist))[:, None])
                 doubt = below & ~visited
                 rows = np.flatnonzero(doubt.any(axis=1))
-                last = inside and pieces and (k == rounds - 1 or not len(rows))
+                # cells per query this round (the in-cell pass takes one at a time: the pieces of
+                # its last round are chosen by the result of the round before)
+                per = 1 if inside else min(rounds - k, max(1, _ROUND_ROWS // max(len(rows), 1)))
+                k += per
+                last = inside and pieces and (k >= rounds or not len(rows))
                 if not len(rows) and not last:
                     break
-                cells = np.argmin(np.where(doubt[rows], lb[rows], np.inf), axis=1)
+                ranked = np.where(doubt[rows], lb[rows], np.inf)
+                if per == 1:
+                    cells = np.argmin(ranked, axis=1)
+                else:       # each query's `per` nearest doubtful cells (nearest first)
+                    ranked = np.argsort(ranked, axis=1, kind="stable")[:, :per]
+                    taken = np.take_along_axis(doubt[rows], ranked, axis=1)
+                    rows, cells = np.broadcast_to(rows[:, None], ranked.shape)[taken], ranked[taken]
                 visited[rows, cells] = True
                 pu, pv = np.divmod(cells, nv)
                 cell = (self.bu[pu], self.bu[pu + 1], self.bv[pv], self.bv[pv + 1])
@@ -928,50 +972,72 @@ class SurfaceSearch:
                     if not len(rows):
                         break
                 if inside:
-                    cu, cv_, cpos, cd2, _, cpart = self.newton(idx[rows], 0.5 * (cell[0] + cell[1]),
-                                                               0.5 * (cell[2] + cell[3]), cell=cell)
+                    cu, cv_, cpos, cd2, cconv, cpart = self.newton(idx[rows], 0.5 * (cell[0] + cell[1]),
+                                                                   0.5 * (cell[2] + cell[3]), cell=cell)
+                    cconv[:] = False            # (a minimum over its cell only)
                 else:
                     start = np.argmin(np.where(member[cells], d2[rows], np.inf), axis=1)
-                    cu, cv_, cpos, cd2, _, cpart = self.newton(idx[rows], gu[start], gv[start])
-                if last:        # each query's best solve
+                    cu, cv_, cpos, cd2, cconv, cpart = self.newton(idx[rows], gu[start], gv[start])
+                if last or per > 1:        # each query's best solve
                     order = np.lexsort((cd2, rows))
                     order = order[np.r_[True, rows[order][1:] != rows[order][:-1]]]
-                    rows, cu, cv_, cpos, cd2, cpart = (rows[order], cu[order], cv_[order], cpos[order], cd2[order],
-                                                       cpart[:, order])
+                    rows, cu, cv_, cpos, cd2, cconv, cpart = (rows[order], cu[order], cv_[order], cpos[order],
+                                                              cd2[order], cconv[order], cpart[:, order])
                 better = cd2 < dist2[rows]
                 take = rows[better]
                 u[take], v[take], pos[take], dist2[take] = cu[better], cv_[better], cpos[better], cd2[better]
+                converged[take] = cconv[better]
                 partials[:, take] = cpart[:, better]
                 if last:
                     break
         return u, v, pos, dist2, partials
 
-    def _doubtful_pieces(self, idx, rows, cells, u, v, pos, dist2, kink, split=4, keep=4):
-        """Pieces to solve in for (query row, cell) pairs ``rows``, ``cells`` of a constant
-        polynomial surface: (rows (m,), (u_lo, u_hi, v_lo, v_hi) each (m,)).
+    def _piece_nets_of(self, nets, split):
+        """Bézier nets of the split × split pieces of cells with nets ``nets`` (m, Q, d):
+        (Q, m, split², d), points first (the bounds reduce over them: elementwise over whole
+        planes), pieces u-major (:func:`_bezier_pieces` along u, then along v)."""
+        pu, pv = self.degree_u + 1, self.degree_v + 1
+        m, d = len(nets), nets.shape[-1]
+        tu = _bezier_pieces(self.degree_u, split).reshape(split * pu, pu)         # (k·a, i)
+        tv = _bezier_pieces(self.degree_v, split).reshape(split * pv, pv)         # (l·b, j)
+        along_u = tu @ np.moveaxis(nets.reshape(m, pu, pv, d), 1, 0).reshape(pu, -1)   # (k·a, m·j·d)
+        along_u = np.moveaxis(along_u.reshape(split * pu, m, pv, d), 2, 0).reshape(pv, -1)
+        both = (tv @ along_u).reshape(split, pv, split, pu, m, d)                 # (l, b, k, a, m, d)
+        return np.transpose(both, (3, 1, 4, 2, 0, 5)).reshape(pu * pv, m, split * split, d)
 
-        Each cell splits into split × split pieces (the Bézier sub-nets of its net, computed
-        once); a piece is bounded by its box and by the half-space along the residual q − pos
-        (as :meth:`lower_bounds`), and kept where the bound comes nearer than the result
-        (u, v, pos, dist² per row), except the piece holding the result (Newton there would
-        only find it again) unless the result lies on a crease (``kink`` (n,) bool): at most
-        ``keep`` per query, nearest bound first."""
-        pu, pv = self.degree_u, self.degree_v
-        nets = self._boxes[3]                                                    # (C, Q, d)
-        n_cells, n_pts, d = nets.shape
+    def _doubtful_pieces(self, idx, rows, cells, u, v, pos, dist2, kink, split=4, keep=4):
+        """Pieces to solve in for (query row, cell) pairs ``rows``, ``cells`` of a polynomial
+        surface: (rows (m,), (u_lo, u_hi, v_lo, v_hi) each (m,)).
+
+        Each cell splits into split × split pieces (the Bézier sub-nets of its net: once per
+        cell of a constant surface, per pair of an animated one); a piece is bounded by its
+        box and by the half-space along the residual q − pos (as :meth:`lower_bounds`), and
+        kept where the bound comes nearer than the result (u, v, pos, dist² per row), except
+        the piece holding the result (Newton there would only find it again) unless the result
+        lies on a crease (``kink`` (n,) bool): at most ``keep`` per query, nearest bound first."""
+        if not len(rows):
+            return rows, (np.empty(0),) * 4
+        nets = self._boxes[3]                                                    # (C, Q, [N,] d)
+        n_cells, n_pts, d = nets.shape[0], nets.shape[1], nets.shape[-1]
         k2 = split * split
-        if self._piece_nets is None:
-            tu, tv = _bezier_pieces(pu, split), _bezier_pieces(pv, split)
-            sub = np.einsum("kai,cijd,lbj->cklabd", tu, nets.reshape(n_cells, pu + 1, pv + 1, d), tv)
-            self._piece_nets = sub.reshape(n_cells, k2, n_pts, d)
-        sub = self._piece_nets[cells].reshape(-1, n_pts, d)                     # (m·k2, Q, d)
+        if nets.ndim == 4:                                                       # an animated surface
+            sub = self._piece_nets_of(self._pair_nets(rows, cells)[0], split)
+        else:
+            if self._piece_nets is None:       # (Q, C, k2, d) and which cells are filled in
+                self._piece_nets = np.empty((n_pts, n_cells, k2, d)), np.zeros(n_cells, dtype=bool)
+            piece_nets, made = self._piece_nets
+            new = np.unique(cells[~made[cells]])            # only the cells asked for, each once
+            if len(new):
+                piece_nets[:, new], made[new] = self._piece_nets_of(nets[new], split), True
+            sub = piece_nets[:, cells]
+        sub = sub.reshape(n_pts, -1, d)                                          # (Q, m·k2, d)
         rows_k, cells_k = np.repeat(rows, k2), np.repeat(cells, k2)
         q = self.q[idx[rows_k]]
-        gap = np.maximum(np.maximum(sub.min(axis=1) - q, q - sub.max(axis=1)), 0.0)
+        gap = np.maximum(np.maximum(sub.min(axis=0) - q, q - sub.max(axis=0)), 0.0)
         bound = np.sqrt(np.einsum("md,md->m", gap, gap))
         r = q - pos[rows_k]
         axis = r / np.maximum(np.sqrt(np.einsum("md,md->m", r, r)), 1e-300)[:, None]
-        bound = np.maximum(bound, np.einsum("md,md->m", axis, q) - np.einsum("mqd,md->mq", sub, axis).max(axis=1))
+        bound = np.maximum(bound, np.einsum("md,md->m", axis, q) - np.einsum("qmd,md->qm", sub, axis).max(axis=0))
         # the pieces' rectangles: fractions of their cells (exact at the cells' sides)
         frac = np.arange(split + 1) / split
         ju, jv = np.divmod(np.tile(np.arange(k2), len(rows)), split)

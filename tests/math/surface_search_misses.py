@@ -1,7 +1,13 @@
 """Surfaces and queries where one Newton start per doubtful cell landed in the wrong basin
 (found by a randomized sweep of degenerate surfaces against dense brute force; the full
 search came out farther than brute force by up to 0.05). Each entry: (kind, cvs, knots_u,
-knots_v, degree_u, degree_v, query); "on" marks a query made on the surface."""
+knots_v, degree_u, degree_v, query); "on" marks a query made on the surface.
+
+Fresh seeds of the same sweep (session 6): the full search on these kinds as constant
+surfaces missed 0 of 7,920 queries (12 seeds; 8 before), on 6 bent frames of each 3 of
+7,920 (3 seeds); as animated surfaces (one frame per query) about 0.25 % of queries, all on
+degenerate kinds: lenses whose rows meet, a collapsed strip, a bilinear patch with a
+collapsed corner (e.g. 0.173 instead of 0.148). ``ANIMATED_STILL_MISSED`` records three."""
 
 import numpy as np
 
@@ -179,3 +185,26 @@ MISSES = [
      np.array([0.0, 0.0, 1.0, 2.0, 2.0]), np.array([0.0, 0.0, 0.0, 1.0, 2.0, 3.0, 3.0, 3.0]), 2, 3,
      np.array([-0.12593007679836118, -0.04182943842167305, 0.02425394203893244])),
 ]
+
+#: Entries of MISSES the search still misses on an animated surface (the surface as one of its
+#: frames): 'collapsed' (0.127 instead of 0.079), 'bilinear on' (5.8e-4 instead of 2.8e-4),
+#: 'lens' (0.340 instead of 0.321). The animated search has no minimum tests, so its in-cell
+#: solves and pieces go to the cells whose bounds come nearest, which hold no minimum here.
+ANIMATED_STILL_MISSED = {1, 6, 8}
+
+#: A strip whose two rows coincide (a curve: S_u = 0 everywhere; degree 1 × 3, knots [0, 1] ×
+#: [0, 0, 0, 1, 2, 3, 4, 4, 4]): its one row (7, 3) and two far queries (2, 3) where Newton
+#: crawled along v (the scaled descent step, blind to the curvature term S_vv·r) and stopped
+#: short: 3.1546231 instead of 3.1546188, 3.60079415 instead of 3.60079413.
+COINCIDING_ROWS = (
+    np.array([
+        0.17091400726279157, -0.0944708662740136, 0.16114928144028426,
+        0.9811126784831669, 0.33761516362907107, 0.0833871808025716,
+        2.2677561226873855, -0.23682832789888214, -0.024177426824125513,
+        3.0505111285058852, -0.419659341385051, -0.2510461232164072,
+        3.8893770658196494, 0.033566971736254225, -0.12651138250593147,
+        5.122737523637453, 0.15374164317200556, 0.09221635263179118,
+        5.965090805978553, -0.38068158201431856, 0.13702175490730606,
+     ]).reshape(7, 3),
+    np.array([[2.5355434409793025, -3.150466782406881, -1.5408871526670054],
+              [2.4663239145539215, -2.0577063491567733, 3.0196153947101463]]))

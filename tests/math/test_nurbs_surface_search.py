@@ -12,7 +12,7 @@ import pytest
 from autorig.math import nurbs as nb
 from autorig.math import nurbs_search as ns
 
-from tests.math.surface_search_misses import MISSES
+from tests.math.surface_search_misses import ANIMATED_STILL_MISSED, COINCIDING_ROWS, MISSES
 from tests.math.test_nurbs_ruled import _collapsed
 from tests.math.test_nurbs_ruled_frames import _animated, _brute_frame, _queries
 
@@ -151,6 +151,67 @@ def test_full_search_solves_inside_pieces_of_cells_in_doubt(kind, cvs, ku, kv, d
     dist = np.sqrt(_search(cvs, q[None], ku, kv, du, dv).full_search(np.arange(1))[3])
     ref = _brute_frame(cvs, ku, kv, du, dv, q[None])
     assert dist[0] <= ref[0] + 1e-9 * (1.0 + ref[0])
+
+
+# Misses the animated search still has (see surface_search_misses.py): it has no minimum tests
+# (per-pair cell forms), so its in-cell solves and pieces go to the cells whose bounds come
+# nearest, which here hold no minimum (a lens 0.127 instead of 0.079).
+_STILL_MISSED = pytest.mark.xfail(strict=True, reason="no minimum tests on animated surfaces")
+
+
+@pytest.mark.parametrize("k", [pytest.param(k, marks=_STILL_MISSED) if k in ANIMATED_STILL_MISSED else k
+                               for k in range(len(MISSES))], ids=[f"{k}-{m[0]}" for k, m in enumerate(MISSES)])
+def test_animated_full_search_solves_inside_pieces_too(k):
+    """The surfaces of ``MISSES`` as frame 0 of an animated surface (frame 1 another surface,
+    its own query): the animated search's in-cell pass solves inside the nearest pieces of
+    the cells still in doubt too (it did not: e.g. the bicubic 2.885 instead of 2.869, the
+    folded strip 1.8e-3 for an on-surface query). No farther than dense brute force."""
+    kind, cvs, ku, kv, du, dv, q = MISSES[k]
+    anim = np.stack([cvs, 0.5 * cvs[::-1, ::-1] + 3.0])
+    dist = np.sqrt(_search(anim, np.stack([q, q]), ku, kv, du, dv).full_search(np.arange(2))[3])
+    ref = _brute_frame(cvs, ku, kv, du, dv, q[None])
+    assert dist[0] <= ref[0] + 1e-9 * (1.0 + ref[0])
+
+
+def test_newton_steps_along_the_one_tangent_where_the_other_vanishes():
+    """A strip whose rows coincide is a curve (S_u = 0): the Hessian is singular, and the
+    scaled descent step along v ignores the curvature term S_vv·r, so from far queries Newton
+    crawled and stopped short (3.1546231 instead of 3.1546188). A Newton step along v alone
+    reaches the foot: as close as dense samples of the curve (400,001 along v), and converged."""
+    row, q = COINCIDING_ROWS
+    ku, kv = np.array([0.0, 1.0]), np.array([0.0, 0.0, 0.0, 1.0, 2.0, 3.0, 4.0, 4.0, 4.0])
+    samples = nb.curve_point(row, kv, 3, np.linspace(0.0, 4.0, 400001))
+    ref = np.linalg.norm(samples[None] - q[:, None], axis=-1).min(axis=1)
+    search = _search(np.stack([row, row]), q, ku, kv, 1, 3)
+    u, v, pos, dist2, partials = search.full_search(np.arange(len(q)))
+    assert np.all(np.sqrt(dist2) <= ref + 1e-9 * (1.0 + ref))
+    assert np.all(search.newton(np.arange(len(q)), u, v)[4])
+
+
+def test_piece_nets_trace_their_cells():
+    """Piece (j_u, j_v) of a cell's split × split pieces (its Bézier net, points first) at
+    (s, t) is the cell's tensor-product Bézier patch at ((j_u + s)/split, (j_v + t)/split), by
+    the Bernstein sums (degrees 1 × 3 and 3 × 2, two cells at once)."""
+    def patch(net, s, t):            # net (p+1, q+1, d)
+        p, q_ = net.shape[0] - 1, net.shape[1] - 1
+        bu = np.array([comb(p, i) * s ** i * (1 - s) ** (p - i) for i in range(p + 1)])
+        bv = np.array([comb(q_, j) * t ** j * (1 - t) ** (q_ - j) for j in range(q_ + 1)])
+        return np.einsum("i,j,ijd->d", bu, bv, net)
+
+    rng = np.random.default_rng(4)
+    for du, dv in ((1, 3), (3, 2)):
+        search = _search(rng.normal(size=(du + 1, dv + 1, 3)), np.zeros((1, 3)), nb.uniform_maya_knots(du + 1, du),
+                         nb.uniform_maya_knots(dv + 1, dv), du, dv)
+        nets = rng.normal(size=(2, (du + 1) * (dv + 1), 3))
+        pieces = search._piece_nets_of(nets, 4)                              # (Q, 2, 16, 3)
+        for c in range(2):
+            cell = nets[c].reshape(du + 1, dv + 1, 3)
+            for k in range(16):
+                ju, jv = divmod(k, 4)
+                piece = pieces[:, c, k].reshape(du + 1, dv + 1, 3)
+                for s, t in ((0.0, 0.0), (0.3, 0.8), (1.0, 0.5)):
+                    np.testing.assert_allclose(patch(piece, s, t), patch(cell, (ju + s) / 4, (jv + t) / 4),
+                                               atol=1e-12)
 
 
 def test_bezier_pieces_trace_the_same_curve():
