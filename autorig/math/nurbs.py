@@ -1126,12 +1126,12 @@ def _hermite_root(s0, s1, v0, v1, h, target, iterations: int = 6):
     return np.where(ok, tau, 0.0)
 
 
-def _hermite_guess(s0, s1, v0, v1, h, target, iterations: int = 4):
+def _hermite_guess(s0, s1, v0, v1, h, target, iterations: int = 2):
     """τ in [0, 1] with H(τ) ≈ target (H as in :func:`_hermite_root`) for a start that exact
-    Newton steps on the curve will finish: plain Newton from the chord guess, clipped to
-    [0, 1], a fixed number of steps (from the chord guess the error falls as 1e-2, 1e-4,
-    1e-9, 1e-16 on typical pieces: far below the table's own O(h⁴) error after 4).
-    Pure arithmetic on (...) arrays."""
+    Newton steps on the curve will finish: plain Newton from the inverse Hermite guess
+    (:func:`_hermite_newton`), clipped to [0, 1], a fixed number of steps (2: within ~1e-11
+    of a piece of H's root where 4 from the chord guess were needed, far below the table's own
+    O(h⁴) error). Pure arithmetic on (...) arrays."""
     c1, c2, c3, span = _hermite_coefficients(s0, s1, v0, v1, h)
     return _hermite_newton(s0 - target, c1, c2, c3, span, iterations)
 
@@ -1146,12 +1146,13 @@ def _hermite_coefficients(s0, s1, v0, v1, h):
 
 def _hermite_newton(c0, c1, c2, c3, span, iterations: int):
     """τ in [0, 1] with ((c3 τ + c2) τ + c1) τ + c0 ≈ 0 (``c0`` = s0 − target, the others and
-    ``span`` from :func:`_hermite_coefficients`): ``iterations`` Newton steps from the chord
-    guess −c0/span, each clipped to [0, 1]; 0 on pieces of no length."""
+    ``span`` from :func:`_hermite_coefficients`): ``iterations`` Newton steps, each clipped to
+    [0, 1], from the inverse Hermite guess (:func:`_inverse_hermite`); 0 on pieces of no length."""
     ok = span > 1e-300
     safe = span if ok.all() else np.where(ok, span, 1.0)
-    tau = _clip_unit(np.negative(c0 / safe))                       # (target − s0) / span
     c2x2, c3x3 = 2.0 * c2, 3.0 * c3
+    # the end slopes H'(0) = c1 and H'(1) = 3 c3 + 2 c2 + c1
+    tau = _inverse_hermite(_clip_unit(np.negative(c0 / safe)), c1, c3x3 + c2x2 + c1, safe)
     for _ in range(iterations):
         value = ((c3 * tau + c2) * tau + c1) * tau + c0
         slope = (c3x3 * tau + c2x2) * tau + c1
@@ -1163,6 +1164,19 @@ def _hermite_newton(c0, c1, c2, c3, span, iterations: int):
 def _clip_unit(x):
     """``x`` clipped to [0, 1] (two ufuncs: cheaper than np.clip's wrapper on small arrays)."""
     return np.minimum(np.maximum(x, 0.0), 1.0)
+
+
+def _inverse_hermite(sigma, m0, m1, span):
+    """τ(σ) ≈ H⁻¹ at σ = (target − s0)/span in [0, 1], for H of :func:`_hermite_coefficients`
+    (end slopes ``m0``, ``m1``, rise ``span`` > 0): the cubic Hermite of the inverse function,
+    τ(0) = 0, τ(1) = 1 with slopes span/m0, span/m1, each at most 3 (so that τ stays monotone
+    on [0, 1], Fritsch–Carlson, and finite where H is flat). Off by O(h⁴) in u like H itself
+    (the chord guess: O(h²)), so Newton on H needs half the steps."""
+    third = span * (1.0 / 3.0)
+    d0 = span / np.maximum(m0, third)
+    d1 = span / np.maximum(m1, third)
+    rest = 1.0 - sigma
+    return sigma + sigma * rest * ((d0 - 1.0) * rest - (d1 - 1.0) * sigma)
 
 
 def u_at_arc_length(table: ArcLengthTable, s, exact_steps: int = 0) -> np.ndarray:
@@ -1546,8 +1560,8 @@ class FramedArcLength:
             if not more.any():
                 break
             k += more
-        # dense pieces: the chord guess is within ~1e-4 of a piece, Newton squares that
-        tau = _hermite_newton(st.s[k] - s, *(c[k] for c in st.cubic), iterations=3)
+        # dense pieces: the inverse Hermite guess is within ~1e-8 of a piece, one Newton step squares that
+        tau = _hermite_newton(st.s[k] - s, *(c[k] for c in st.cubic), iterations=1)
         return st.u[k] + st.width[k] * tau
 
     def _on_moving(self, frame, span, local):

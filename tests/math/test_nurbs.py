@@ -936,3 +936,56 @@ def test_framed_arc_length_of_a_point_is_finite():
     framed = nb.FramedArcLength(cvs, nb.uniform_maya_knots(4, 3), 3)
     u = framed.u_at_fraction(np.linspace(0, 1, 5))
     assert np.all(np.isfinite(u)) and np.all(framed.length < 1e-12)
+
+
+def _table_pieces(rng, n, pieces_per_unit):
+    """Table pieces of s(u) = ∫ speed for a smooth positive speed 1 + 0.6 sin(3u + φ) + 0.3 u²
+    (exact antiderivative): ends s0, s1, end speeds v0, v1, widths h, and a target inside."""
+    phase = rng.uniform(0, 6, n)
+    u0 = rng.uniform(0, 2, n)
+    h = np.full(n, 1.0 / pieces_per_unit)
+    speed = lambda u: 1 + 0.6 * np.sin(3 * u + phase) + 0.3 * u * u                          # noqa: E731
+    s = lambda u: u - 0.2 * np.cos(3 * u + phase) + 0.1 * u ** 3                             # noqa: E731
+    s0, s1 = s(u0), s(u0 + h)
+    target = s0 + rng.uniform(0, 1, n) * (s1 - s0)
+    return s0, s1, speed(u0), speed(u0 + h), h, target
+
+
+@pytest.mark.parametrize("pieces_per_unit", [4, 64])
+def test_hermite_guess_reaches_the_safeguarded_root(pieces_per_unit):
+    """The exact steps' start (Newton from the inverse Hermite guess, 2 steps) is the cubic's
+    root as the bracketing, safeguarded iteration finds it (to convergence): within 1e-10 of a
+    piece on coarse pieces whose speed varies by ±50 % (far below the cubic's own O(h⁴) error,
+    which the exact step removes), to rounding on dense ones, where one step from the inverse
+    guess already suffices (the still spans)."""
+    rng = np.random.default_rng(70)
+    s0, s1, v0, v1, h, target = _table_pieces(rng, 5000, pieces_per_unit)
+    root = nb._hermite_root(s0, s1, v0, v1, h, target, iterations=60)
+    atol = 1e-10 if pieces_per_unit == 4 else 1e-13
+    np.testing.assert_allclose(nb._hermite_guess(s0, s1, v0, v1, h, target), root, rtol=0, atol=atol)
+    if pieces_per_unit == 64:
+        c1, c2, c3, span = nb._hermite_coefficients(s0, s1, v0, v1, h)
+        np.testing.assert_allclose(nb._hermite_newton(s0 - target, c1, c2, c3, span, 1), root, rtol=0, atol=1e-13)
+
+
+def test_inverse_hermite_interpolates_the_inverse_and_stays_monotone():
+    """The inverse Hermite guess runs from 0 to 1 with end slopes span/m (finite differences),
+    is O(h⁴) close to the root on smooth pieces (O(h³) of a piece: ~8x closer per halving, the
+    chord guess ~2x), and stays finite and monotone where the table is flat at an end (slope 0:
+    capped at 3)."""
+    sigma = np.linspace(0, 1, 2001)
+    span, m0, m1 = 1.0, 0.8, 1.6
+    tau = nb._inverse_hermite(sigma, m0, m1, span)
+    assert tau[0] == 0.0 and abs(tau[-1] - 1.0) < 1e-15
+    np.testing.assert_allclose((tau[1] - tau[0]) / (sigma[1] - sigma[0]), span / m0, rtol=1e-3)
+    np.testing.assert_allclose((tau[-1] - tau[-2]) / (sigma[-1] - sigma[-2]), span / m1, rtol=1e-3)
+    flat = nb._inverse_hermite(sigma, 0.0, 0.0, 2.0)
+    assert np.all(np.isfinite(flat)) and np.all(np.diff(flat) >= 0)
+    np.testing.assert_allclose((flat[1] - flat[0]) / (sigma[1] - sigma[0]), 3.0, rtol=1e-3)
+    errors = []
+    for pieces_per_unit in (8, 16, 32):
+        s0, s1, v0, v1, h, target = _table_pieces(np.random.default_rng(71), 4000, pieces_per_unit)
+        c1, c2, c3, span = nb._hermite_coefficients(s0, s1, v0, v1, h)
+        guess = nb._inverse_hermite((target - s0) / span, c1, 3 * c3 + 2 * c2 + c1, span)
+        errors.append(np.max(np.abs(guess - nb._hermite_root(s0, s1, v0, v1, h, target, iterations=60))))
+    assert errors[0] / errors[1] > 6 and errors[1] / errors[2] > 6
