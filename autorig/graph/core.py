@@ -176,11 +176,29 @@ def _to_user(ref: PlugRef, value: Any) -> Any:
     return value
 
 
+_GEOMETRY = (NurbsCurveData, NurbsSurfaceData, MeshData)
+
+
 def _user_view(ref: PlugRef, value: Any) -> Any:
     """:func:`_to_user` of a value that may be the graph's own memory (a cached output, a stored
-    input): an array comes read-only, so that writing into a result cannot change the graph."""
+    input): an array comes read-only, and so do a curve's, surface's or mesh's arrays (frozen in
+    place: the object stays the cached one, with what is cached on it), so that writing into a
+    result cannot change the graph."""
     value = _to_user(ref, value)
-    return _read_only(value) if isinstance(value, np.ndarray) else value
+    if isinstance(value, np.ndarray):
+        return _read_only(value)
+    if isinstance(value, _GEOMETRY):
+        _freeze_arrays(value)
+    return value
+
+
+def _freeze_arrays(data) -> None:
+    """Make the array fields of a curve, surface or mesh read-only, in place (a view's flag only:
+    the memory it views, if any, is not touched)."""
+    for f in dataclasses.fields(data):
+        a = getattr(data, f.name)
+        if isinstance(a, np.ndarray):
+            a.setflags(write=False)
 
 
 def _read_only(a: np.ndarray) -> np.ndarray:
@@ -203,13 +221,11 @@ def _owned_geometry(data: NurbsCurveData | NurbsSurfaceData | MeshData):
     or mesh keeps the arrays it was made from (``NurbsCurveData.uniform(cvs)`` keeps ``cvs``), so
     the graph stores this, which neither the caller nor a reader can change. Nothing cached on
     ``data`` (arc-length tables, search grids) comes along: it could be changed as well."""
-    arrays = {}
-    for f in dataclasses.fields(data):
-        a = getattr(data, f.name)
-        if isinstance(a, np.ndarray):
-            arrays[f.name] = a = _own_copy(a)
-            a.setflags(write=False)
-    return dataclasses.replace(data, **arrays)
+    arrays = {f.name: _own_copy(getattr(data, f.name)) for f in dataclasses.fields(data)
+              if isinstance(getattr(data, f.name), np.ndarray)}
+    owned = dataclasses.replace(data, **arrays)
+    _freeze_arrays(owned)
+    return owned
 
 
 class Graph:
@@ -289,6 +305,9 @@ class Graph:
         attrs, components = node.attr_tables()
         if attr_name in attrs or attr_name in components:
             raise GraphError(f"{plug} already exists")
+        if isinstance(default, np.ndarray):     # the attribute's own, as set_attr's values are
+            default = _own_copy(default)
+            default.setflags(write=False)
         try:
             attr = Attr(attr_name, type, default=default, min=min, max=max, keyable=keyable, angle=angle,
                         enum=tuple(enum), children=tuple(children))
@@ -354,7 +373,7 @@ class Graph:
                 # the caller's memory (its array, or a view of it): copied once, so that changing it
                 # afterwards cannot change the graph
                 stored = _own_copy(stored)
-            elif isinstance(stored, (NurbsCurveData, NurbsSurfaceData, MeshData)):
+            elif isinstance(stored, _GEOMETRY):
                 stored = _owned_geometry(stored)
         node.values[ref.key] = stored
         was_animated = ref.key in node.animated
@@ -893,8 +912,9 @@ class Graph:
 
         ``inputs`` maps unconnected input plugs to values (degrees for angles); an array with a
         leading frame axis animates the plug. Returns plug -> array with frames first,
-        ``(F, *shape)``, made for the caller, or the single-pose value when nothing is animated
-        (read-only, as ``get_attr``'s).
+        ``(F, *shape)``, made for the caller, or, when nothing asked for needs evaluating per
+        frame, the values as ``get_attr`` gives them (read-only; a stored animated input asked
+        for alone comes back so, as its stored (F, *shape) array).
         """
         refs = [self._plug(p) for p in plugs]
         overrides, framed_overrides, frames = self._evaluation_inputs(inputs or {})

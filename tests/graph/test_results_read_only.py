@@ -93,3 +93,41 @@ def test_scalars_stay_python_numbers():
     g = _transform()
     assert g.get_attr("t.translateY") == 2.0 and isinstance(g.get_attr("t.translateY"), float)
     assert isinstance(g.evaluate(["t.translateZ"])["t.translateZ"], float)
+
+
+def test_a_computed_curve_cannot_be_changed_through_get_attr():
+    """A node's geometry output (a curve in world space) is the cached object itself: its arrays
+    come read-only, and what reads the curve afterwards still sees the computed points."""
+    g = Graph()
+    g.create_node("transform", "grp")
+    g.set_attr("grp.translate", np.array([0.0, 5.0, 0.0]))
+    g.create_node("nurbsCurve", "c")
+    g.connect("grp.worldMatrix", "c.worldMatrix")
+    for i, x in enumerate((0.0, 1.0, 2.0, 3.0)):
+        g.set_attr(f"c.controlPoints[{i}]", (x, 0.0, 0.0))
+    world = g.get_attr("c.worldSpace")
+    _try_to_write(world.cvs)
+    np.testing.assert_array_equal(g.get_attr("c.worldSpace").cvs[:, 1], 5.0)   # the group's offset
+    g.create_node("pointOnCurveInfo", "p")
+    g.connect("c.worldSpace", "p.inputCurve")
+    g.set_attr("p.parameter", 0.0)
+    np.testing.assert_allclose(g.get_attr("p.position"), [0.0, 5.0, 0.0], atol=1e-12)
+
+
+def test_an_added_attribute_keeps_its_own_default():
+    g = _transform()
+    default = np.array([1.0, 2.0, 3.0])
+    g.add_attr("t.offsetVec", "double3", default=default)
+    default[:] = 7.0
+    np.testing.assert_array_equal(g.get_attr("t.offsetVec"), [1.0, 2.0, 3.0])
+
+
+def test_a_stored_animated_input_asked_for_alone_comes_read_only():
+    """Nothing to compute per frame: evaluate gives the stored (F, 3) array as get_attr does, read-only."""
+    g = _transform()
+    frames = np.arange(12.0).reshape(4, 3)
+    g.set_attr("t.translate", frames)
+    out = g.evaluate(["t.translate"])["t.translate"]
+    np.testing.assert_array_equal(out, frames)
+    _try_to_write(out)
+    np.testing.assert_array_equal(g.evaluate(["t.translate"])["t.translate"], frames)
