@@ -18,7 +18,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .euler import _GIMBAL_EPS, _euler_entries, euler_to_matrix, euler_to_quat, matrix_to_euler, rotation_order_axes
+from .euler import (_GIMBAL_EPS, _euler_entries, _signed, euler_to_matrix, euler_to_quat, matrix_to_euler,
+                    rotation_order_axes)
 from .matrices import orthonormalize
 from .quaternions import quat_normalize, quat_to_matrix
 from .vectors import _cos_sin
@@ -508,9 +509,11 @@ def euler_from_entries(entry, rotate_order, lead: tuple, out=None) -> np.ndarray
     # R'[j,j] = (r_ii r_jj − r_ji r_ij)/cos θj, R'[i,i] = cos θj (atan2 ignores the common factor)
     if out is None:
         out = np.empty(lead + (3,))
-    out[..., i] = np.arctan2(s * (r_ji * r_ik - r_ii * r_jk), r_ii * r_jj - r_ji * r_ij)
-    out[..., j] = np.arctan2(-s * r_ki, cos_j)
-    out[..., k] = np.arctan2(s * r_ji, r_ii)
+    # the parity sign s = ±1 only flips signs, exactly (_signed: no product for s = +1, none for -s
+    # when s = -1); a contiguous result copied into ``out`` beats a strided ``out=``
+    out[..., i] = np.arctan2(_signed(s, r_ji * r_ik - r_ii * r_jk), r_ii * r_jj - r_ji * r_ij)
+    out[..., j] = np.arctan2(_signed(-s, r_ki), cos_j)
+    out[..., k] = np.arctan2(_signed(s, r_ji), r_ii)
     gimbal = cos_j < _GIMBAL_EPS
     if np.any(gimbal):                                          # θk = 0: R' = R
         out[..., i] = np.where(gimbal, np.arctan2(-s * r_jk, r_jj), out[..., i])

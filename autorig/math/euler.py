@@ -271,24 +271,38 @@ def matrix_to_euler(m, order="xyz") -> np.ndarray:
     i, j, k, s, lead = _broadcast_order(m.shape[:-2], order)
     if not isinstance(i, int):
         m = np.broadcast_to(m, lead + (3, 3))
-    r_ii, r_ji = _entry(m, i, i), _entry(m, j, i)
+    r_ii, r_ji, rp_ki = _entry(m, i, i), _entry(m, j, i), _entry(m, k, i)
+    if m.ndim > 2 and isinstance(i, int):
+        # contiguous copies of the entries read several times or fed to atan2 (which is twice as
+        # slow on a strided view); the other four are read once, by a product
+        r_ii, r_ji, rp_ki = r_ii.copy(), r_ji.copy(), rp_ki.copy()
     cos_j = np.sqrt(r_ii * r_ii + r_ji * r_ji)
     gimbal = cos_j < _GIMBAL_EPS
     if gimbal.any():
-        tk = np.where(gimbal, 0.0, np.arctan2(s * r_ji, r_ii))
-        c, sn = np.cos(tk), np.sin(tk)
+        tk = np.where(gimbal, 0.0, np.arctan2(_signed(s, r_ji), r_ii))
+        c, s_sn = np.cos(tk), _signed(s, np.sin(tk))
     else:  # cos and sin of θk = atan2(s·R[j,i], R[i,i]) straight from the entries (no trigonometry)
-        tk = np.arctan2(s * r_ji, r_ii)
+        tk = np.arctan2(_signed(s, r_ji), r_ii)
         inv = 1.0 / cos_j
-        c, sn = r_ii * inv, (s * inv) * r_ji
+        # sin θk = s·inv·R[j,i], so s·sin θk = inv·R[j,i] (s = ±1: the sign flips are exact)
+        c, s_sn = r_ii * inv, inv * r_ji
     # Rows of R' = R_k(-θk) @ R that we need.
-    rp_jk = c * _entry(m, j, k) - (s * sn) * _entry(m, i, k)
-    rp_jj = c * _entry(m, j, j) - (s * sn) * _entry(m, i, j)
-    rp_ii = c * r_ii + (s * sn) * r_ji
-    rp_ki = _entry(m, k, i)
-    ti = np.arctan2(-s * rp_jk, rp_jj)
-    tj = np.arctan2(-s * rp_ki, rp_ii)
-    return _scatter(i, j, k, ti, tj, tk) + 0.0  # + 0.0 turns -0.0 into 0.0 (stable output bytes)
+    rp_jk = c * _entry(m, j, k) - s_sn * _entry(m, i, k)
+    rp_jj = c * _entry(m, j, j) - s_sn * _entry(m, i, j)
+    rp_ii = c * r_ii + s_sn * r_ji   # (and R'[k,i] = R[k,i])
+    ti = np.arctan2(_signed(-s, rp_jk), rp_jj)
+    tj = np.arctan2(_signed(-s, rp_ki), rp_ii)
+    out = _scatter(i, j, k, ti, tj, tk)
+    out += 0.0  # turns -0.0 into 0.0 (stable output bytes)
+    return out
+
+
+def _signed(s, x):
+    """``s·x`` for the parity sign ``s`` (±1.0, or per-element ±1 values): for a float sign an
+    exact sign flip or ``x`` itself, without a product."""
+    if isinstance(s, float):
+        return x if s > 0 else -x
+    return s * x
 
 
 def quat_to_euler(q, order="xyz") -> np.ndarray:

@@ -536,6 +536,12 @@ def transform_vectors(m, v) -> np.ndarray:
     return _apply3(_f(m), _f(v))
 
 
+def _smallest(x) -> float:
+    """The least non-NaN value of ``x`` (inf if none): ``(x <= t).any()`` is ``_smallest(x) <= t``,
+    without the boolean array."""
+    return float(np.fmin.reduce(x, axis=None, initial=np.inf))
+
+
 def frame_from_axes(primary, secondary, primary_axis: int = 0, secondary_axis: int = 1, *,
                     fallback=None) -> np.ndarray:
     """Rotation ``(..., 3, 3)`` whose column ``primary_axis`` is ``primary (..., 3)`` normalized and whose
@@ -552,13 +558,15 @@ def frame_from_axes(primary, secondary, primary_axis: int = 0, secondary_axis: i
     """
     if primary_axis == secondary_axis or not {primary_axis, secondary_axis} <= {0, 1, 2}:
         raise ValueError(f"primary_axis {primary_axis} and secondary_axis {secondary_axis} must be two different axes")
-    p, s = np.broadcast_arrays(_f(primary), _f(secondary))
-    # Components, contiguous: the arithmetic below runs on (...) arrays (3-vector stacks are slower).
+    secondary = _f(secondary)
+    p, s = np.broadcast_arrays(_f(primary), secondary)
+    # Components, contiguous: the arithmetic below runs on (...) arrays (3-vector stacks are slower);
+    # a constant secondary (a world up) as floats, so its length is worked out once.
     p0, p1, p2 = p[..., 0].copy(), p[..., 1].copy(), p[..., 2].copy()
-    s0, s1, s2 = s[..., 0], s[..., 1], s[..., 2]
+    s0, s1, s2 = (float(x) for x in secondary) if secondary.ndim == 1 else (s[..., 0], s[..., 1], s[..., 2])
     length = np.sqrt(p0 * p0 + p1 * p1 + p2 * p2)
-    zero = length <= _EPS
-    if zero.any():
+    if _smallest(length) <= _EPS:
+        zero = length <= _EPS
         alt = np.eye(3)[primary_axis] if fallback is None else _f(fallback)
         p = np.where(zero[..., None], alt, p)
         p0, p1, p2 = p[..., 0].copy(), p[..., 1].copy(), p[..., 2].copy()
@@ -570,8 +578,16 @@ def frame_from_axes(primary, secondary, primary_axis: int = 0, secondary_axis: i
     along = s0 * p0 + s1 * p1 + s2 * p2
     q0, q1, q2 = s0 - along * p0, s1 - along * p1, s2 - along * p2
     q_len = np.sqrt(q0 * q0 + q1 * q1 + q2 * q2)
-    bad = (q_len <= 1e-9 * np.sqrt(s0 * s0 + s1 * s1 + s2 * s2)) | (q_len <= 1e-300)
-    if bad.any():
+    # bad: q_len <= 1e-9·|s| or <= 1e-300; for a constant s one threshold (fmax: a NaN |s| leaves
+    # 1e-300), screened by a reduction
+    limit = 1e-9 * np.sqrt(s0 * s0 + s1 * s1 + s2 * s2)
+    if np.ndim(limit) == 0:
+        limit = float(np.fmax(limit, 1e-300))
+        bad = (q_len <= limit) if _smallest(q_len) <= limit else None
+    else:
+        bad = (q_len <= limit) | (q_len <= 1e-300)
+        bad = bad if bad.any() else None
+    if bad is not None:
         unit_p = np.stack([p0, p1, p2], axis=-1)
         axis = least_parallel_axis(unit_p)
         alt = axis - np.einsum("...i,...i->...", axis, unit_p)[..., None] * unit_p
