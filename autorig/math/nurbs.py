@@ -534,35 +534,34 @@ def _framed_curve_derivatives(planes: np.ndarray, kn: _Knots, u: np.ndarray, ord
     """[C, …, C^(order)] of an animated curve at one clamped parameter per frame ``u`` (F,),
     from its span polynomials ``planes`` (d, S, p+1, F): (order + 1, F, d).
 
-    Each frame reads its span's p+1 coefficients per coordinate (flat gathers) and runs
-    Horner on (F,) arrays for the value and each t-derivative, scaled by 1/h^r."""
+    Each frame reads its span's p+1 coefficients per coordinate (one flat gather) and runs
+    Horner on (d, F) arrays for the value and each t-derivative, scaled by 1/h^r."""
     sp = _span_polys(kn)
     d, n_span, n_coef, n_frames = planes.shape
     p = n_coef - 1
     span = _span_of(u, sp.breaks)
     inv_h = sp.inv_h[span]
     t = (u - sp.breaks[span]) * inv_h
-    flat = planes.reshape(-1)
-    base = span * (n_coef * n_frames) + np.arange(n_frames)
+    # coef[c, m] (d, p+1, F): coefficient m of coordinate c on each frame's span.
+    offsets = (np.arange(d)[:, None] * (n_span * n_coef) + np.arange(n_coef)) * n_frames
+    coef = np.take(planes.reshape(-1), offsets[..., None] + (span * (n_coef * n_frames) + np.arange(n_frames)))
     out = np.empty((order + 1, n_frames, d))
-    # d^r/dt^r Σ_m c_m t^m = Σ_{m>=r} c_m m!/(m-r)! t^(m-r), by Horner from the top.
-    factors = [[float(perm(m, r)) for m in range(n_coef)] for r in range(order + 1)]
-    for c in range(d):
-        coef = [flat[base + (c * n_span * n_coef + m) * n_frames] for m in range(n_coef)]
-        scale = None
-        for r in range(order + 1):
-            if r > p:
-                out[r, :, c] = 0.0
-                continue
-            factor = factors[r]
-            v = coef[p] * factor[p]                                       # a new array (coef is reused)
-            for m in range(p - 1, r - 1, -1):
-                v = v * t
-                v += coef[m] * factor[m] if factor[m] != 1.0 else coef[m]
-            if r:
-                scale = inv_h if r == 1 else scale * inv_h
-                v *= scale
-            out[r, :, c] = v
+    scale = None
+    for r in range(order + 1):
+        if r > p:
+            out[r] = 0.0
+            continue
+        # d^r/dt^r Σ_m c_m t^m = Σ_{m>=r} c_m m!/(m-r)! t^(m-r), by Horner from the top.
+        factor = [float(perm(m, r)) for m in range(n_coef)]
+        v = coef[:, p] * factor[p]                                        # a new array (coef is reused)
+        for m in range(p - 1, r - 1, -1):
+            v *= t
+            v += coef[:, m] * factor[m] if factor[m] != 1.0 else coef[:, m]
+        if r:
+            scale = inv_h if r == 1 else scale * inv_h
+            v *= scale
+        for c in range(d):                  # row by row: a long strided copy each, not (F, d) ← (d, F)
+            out[r, :, c] = v[c]
     return out
 
 

@@ -154,6 +154,30 @@ def test_curve_info_animated_batch():
         np.testing.assert_allclose(out["ci.arcLength"][f], polyline_length(dense), rtol=2e-8)
 
 
+
+def test_animated_control_points_assemble_per_frame():
+    """Some control points animated (one given as a strided view), the others constant, then
+    every one animated: the shape's cvs (read back through curveInfo) are each frame's points."""
+    g = Graph()
+    make_curve(g, "crv", WAVY)
+    g.create_node("curveInfo", "ci")
+    g.connect("crv.local", "ci.inputCurve")
+    plugs = [f"ci.controlPoints[{i}]" for i in range(len(WAVY))]
+    rng = np.random.default_rng(5)
+    frames = 40
+    wide = rng.normal(size=(frames, 6))
+    inputs = {f"crv.controlPoints[{i}]": WAVY[i] + rng.normal(size=(frames, 3)) for i in (0, 2, 3)}
+    inputs["crv.controlPoints[1]"] = wide[:, ::2]                       # not contiguous
+    out = g.evaluate(plugs, inputs)
+    for i in range(len(WAVY)):
+        expected = np.broadcast_to(inputs.get(f"crv.controlPoints[{i}]", WAVY[i]), (frames, 3))
+        np.testing.assert_array_equal(np.broadcast_to(out[plugs[i]], (frames, 3)), expected)
+    everything = {f"crv.controlPoints[{i}]": WAVY[i] + rng.normal(size=(frames, 3)) for i in range(len(WAVY))}
+    out = g.evaluate(plugs, everything)
+    for i in range(len(WAVY)):
+        np.testing.assert_array_equal(out[plugs[i]], everything[f"crv.controlPoints[{i}]"])
+
+
 # ---------------------------------------------------------------- pointOnCurveInfo
 
 def quarter_circle_graph():

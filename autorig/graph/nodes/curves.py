@@ -25,6 +25,8 @@ from autorig.math import (ROTATION_ORDERS, axis_rotation_matrix, frame_from_axes
                           uniform_maya_knots)
 
 _EPS = 1e-12
+#: One double3 as a single item (:func:`_stack_points` copies points whole).
+_POINT = np.dtype((np.void, 24))
 
 
 def _stack_points(elements, plug: str) -> np.ndarray:
@@ -41,13 +43,21 @@ def _stack_points(elements, plug: str) -> np.ndarray:
     lead = np.broadcast_shapes(*(v.shape for v in values))[:-1]
     if not lead:
         return row
-    # One broadcast fill of the constant points' pattern, then the animated points' slots
-    # (filling constants slot by slot would stream the frames once per point).
+    # One broadcast fill of the constant points' pattern (none when every point animates),
+    # then the animated points' slots (filling constants slot by slot would stream the
+    # frames once per point). Both copy whole items (the pattern, a point's three doubles)
+    # in one loop along the frames, not a short loop per frame: twice as fast, same bytes.
     out = np.empty(lead + row.shape)
-    out[...] = row
+    if any(v.ndim == 1 for v in values):
+        pattern = np.dtype((np.void, row.nbytes))
+        out.reshape(lead + (row.size,)).view(pattern)[..., 0] = row.reshape(-1).view(pattern)[0]
+    slots = out.view(_POINT)[..., 0]                                   # (…, n)
     for i, v in enumerate(values):
         if v.ndim > 1:
-            out[..., i, :] = v
+            if v.shape[-1] == 3 and v.strides[-1] == v.itemsize:
+                slots[..., i] = v.view(_POINT)[..., 0]
+            else:
+                out[..., i, :] = v
     return out
 
 
