@@ -229,12 +229,20 @@ class PowerBasisCurve:
         c = self.cplanes                                                     # (3, S·F) each
         # dC/dt = Σ_j (j+1)·c_{j+1} t^j, so |dC/dt|² = Σ_m e_m t^m with
         # e_m = Σ_{i+j=m} (i+1)(j+1)·c_{i+1}·c_{j+1}: its coefficients for every span and frame
-        coeffs = np.zeros((2 * p - 1, c[0].shape[1]))
+        coeffs = np.empty((2 * p - 1, c[0].shape[1]))
+        written = set()
         for i in range(p):
             for j in range(i, p):
-                dij = np.einsum("ij,ij->j", c[i + 1], c[j + 1])
-                dij *= (i + 1) * (j + 1) * (1.0 if i == j else 2.0)
-                coeffs[i + j] += dij
+                factor = (i + 1) * (j + 1) * (1.0 if i == j else 2.0)
+                if i + j not in written:                # e_m's first term: written in place
+                    written.add(i + j)
+                    np.einsum("ij,ij->j", c[i + 1], c[j + 1], out=coeffs[i + j])
+                    if factor != 1.0:
+                        coeffs[i + j] *= factor
+                else:
+                    dij = np.einsum("ij,ij->j", c[i + 1], c[j + 1])
+                    dij *= factor
+                    coeffs[i + j] += dij
         # dC/du = (dC/dt)/h and du = h·dt: a span's length is ∫|dC/dt| dt over [0, 1];
         # |dC/dt|² at every quadrature point is one (Q, 2p−1) @ (2p−1, S·F) product (its
         # output row-major: faster than the transposed product); rounding can take it just
