@@ -68,24 +68,41 @@ class RuledFrames:
     def coefficients(self, rows, span):
         """(p+1 powers, 6, m): the power coefficients, in the span's local parameter, of A's
         then B's coordinates on span ``span`` (m,) of the frames of ``rows`` (None: every row,
-        in order): the span's p+1 CVs gathered (contiguous in a frame, cheaper than a slice per
-        span present) against its basis polynomials."""
+        in order): the span's p+1 CVs (:meth:`_span_cvs`) against its basis polynomials."""
         p = self.p
         coef = np.take(self.table, span, axis=1).reshape(p + 1, p + 1, -1)    # (power, CV, m)
+        return np.einsum("kjm,jcm->kcm", coef, self._span_cvs(rows, span))
+
+    def _span_cvs(self, rows, span):
+        """(p+1 CVs, 6, m) the CVs of span ``span`` (m,) (A's then B's coordinates) of the frames
+        of ``rows`` (None: every row, in order): gathered (contiguous in a frame, cheaper than a
+        slice per span present)."""
         start = (np.arange(len(span)) if rows is None else rows) * self.frame_size + self.first[span] * 3
-        pts = np.take(self.cv, self.offsets[:, :, None] + start)                # (CV, 6, m)
-        return np.einsum("kjm,jcm->kcm", coef, pts)
+        return np.take(self.cv, self.offsets[:, :, None] + start)
 
     def evaluate(self, rows, v, order: int, at=None):
         """A, D = B − A and their v-derivatives up to ``order`` at v (m,) on the frames of
-        ``rows`` (None: every row, in order): (order+1, 3, m) each, each v on its own span
-        (Horner on :meth:`coefficients`; ``at`` = (spans, coefficients) of the v when at hand)."""
-        p = self.p
+        ``rows`` (None: every row, in order): (order+1, 3, m) each, each v on its own span.
+        Horner on :meth:`coefficients` given ``at`` = (spans, coefficients) of the v; else (or
+        with coefficients None) the span's basis functions and their derivatives at v (Horner on
+        its basis polynomials) times its CVs: cheaper once, without the coefficients to keep."""
         span, coef = (self.span_of(v), None) if at is None else at
-        if coef is None:
-            coef = self.coefficients(rows, span)
         inv_h = self.inv_h[span]
         x = (v - self.breaks[span]) * inv_h
+        if coef is None:
+            p = self.p
+            basis = self._horner(np.take(self.table, span, axis=1).reshape(p + 1, p + 1, -1), x, order, inv_h)
+            vals = np.einsum("rjm,jcm->rcm", basis, self._span_cvs(rows, span))
+        else:
+            vals = self._horner(coef, x, order, inv_h)
+        a = vals[:, :3]
+        return a, vals[:, 3:] - a
+
+    def _horner(self, coef, x, order: int, inv_h):
+        """(order+1, k, m) the polynomials of power coefficients ``coef`` (p+1 powers, k, m) in
+        the local parameter x (m,) and their derivatives up to ``order`` in v (x's scale
+        ``inv_h`` (m,))."""
+        p = self.p
         vals = np.zeros((order + 1,) + coef.shape[1:])                          # Horner, with derivatives
         vals[0] = coef[p]
         for k in range(p - 1, -1, -1):
@@ -98,10 +115,9 @@ class RuledFrames:
         for r in range(1, order + 1):
             vals[r] *= scale
             scale = scale * inv_h
-        a = vals[:, :3]
-        return a, vals[:, 3:] - a
+        return vals
 
-    def newton(self, v0, rows=None, iterations: int = 8, local: bool = False):
+    def newton(self, v0, rows=None, iterations: int = 8, local: bool = False, warm: bool = False):
         """1-D Newton from v0 (m,) for queries ``rows`` (None: all, in order): (t (m,) in
         [0, 1], v (m,), pos (m, 3), F = dist² (m,), on (m,) bool: F <= on_surface2, S_t (m, 3)
         = D, S_v (m, 3)); rows not ``on`` hold their last iterate (not a minimum). No line
@@ -115,14 +131,19 @@ class RuledFrames:
         ``local``: rows bound off the surface keep stepping, and ``on`` says "converged to a
         local minimum" instead (on the surface, or a step below 1e-6 of the domain where
         F'' > 0, a step held at a domain end included: F' points out of the domain there),
-        for :meth:`_FrameCells.certify` to prove global."""
+        for :meth:`_FrameCells.certify` to prove global.
+
+        ``warm``: starts where most rows end after one evaluation (a Taylor step at most): the
+        first evaluation then comes straight from the basis functions, and the span coefficients
+        are made only for the rows that step on."""
         v = np.clip(np.asarray(v0, dtype=np.float64), self.kv.lo, self.kv.hi)
         m = len(v)
         taylor = 1e-6 * (self.kv.hi - self.kv.lo)
         out = np.zeros((13, m))                     # t, v, F, on, pos (3), S_t (3), S_v (3)
         active = None                               # the rows still stepping (None: all)
         span = self.span_of(v)
-        coef = self.coefficients(rows, span)        # kept for the rows' spans (refreshed where v leaves one)
+        # the span coefficients, kept for the rows' spans (refreshed where v leaves one; None: not made yet)
+        coef = None if warm else self.coefficients(rows, span)
 
         def put(k, t, v, f, flag, pos, s_t, s_v):   # the final state of the active rows k
             at = k if active is None else active[k]
@@ -154,7 +175,8 @@ class RuledFrames:
                     put(k, t[k], v[k], f[k], True, (r + qt)[:, k], d[:, k], sv[:, k])
                 k = np.flatnonzero(~hit)
                 active = k if active is None else active[k]
-                v, span, coef, t, live, dd, f, qt = v[k], span[k], coef[:, :, k], t[k], live[k], dd[k], f[k], qt[:, k]
+                v, span, t, live, dd, f, qt = v[k], span[k], t[k], live[k], dd[k], f[k], qt[:, k]
+                coef = None if coef is None else coef[:, :, k]
                 r, sv, d, d1, a2, d2 = r[:, k], sv[:, k], d[:, k], d1[:, k], a2[:, k], d2[:, k]
                 hit = np.zeros(len(k), dtype=bool)
             # the Newton step on F(v) for every row (those on the surface are not updated)
@@ -193,11 +215,16 @@ class RuledFrames:
                 break
             active = going if active is None else active[going]
             v = new_v[going]
+            sub = active if rows is None else rows[active]
+            if coef is None:
+                span = self.span_of(v)
+                coef = self.coefficients(sub, span)
+                continue
             span, coef = span[going], coef[:, :, going]
             left = np.flatnonzero(self.span_of(v) != span)
             if len(left):
                 span[left] = self.span_of(v[left])
-                coef[:, :, left] = self.coefficients(active[left] if rows is None else rows[active[left]], span[left])
+                coef[:, :, left] = self.coefficients(sub[left], span[left])
         return out[0], out[1], out[4:7].T, out[2], out[3] > 0.0, out[7:10].T, out[10:13].T
 
     def sample_start(self, per_span: int, rows=None):
@@ -499,35 +526,41 @@ def solve_ruled_frames(cv, q, knots_u, knots_v, degree_u: int, degree_v: int, di
     on_surface2 = on_surface_tolerance2(cv)           # the general search's, from all frames
     frames = RuledFrames(rows_cv, q, knots, degree, on_surface2)
 
-    def start(rows):                         # the curved parameter's starts for ``rows`` (None: all)
-        if guess is None:
-            return frames.sample_start(samples_per_span, rows)
-        return guess[1 - direction] if rows is None else guess[1 - direction][rows]
-
     # Newton to a local minimum on each query's own frame; those on the surface, or certified
     # global by the frames' common cell bounds (built only when some query needs them), are settled.
     cells = []
+
+    def certify(rows, v, f):                 # (m,) bool: the converged local minima of ``rows`` are global
+        if not cells:
+            cells.append(_FrameCells(frames.cv, q, knots, frames.kv, frames.p))
+        return cells[0].certify(rows, v, f)
 
     def settle(rows, out):                   # (m,) bool: the results ``out`` of ``rows`` settled
         on = out[3] <= on_surface2
         check = np.flatnonzero(out[4] & ~on)
         if len(check):
-            if not cells:
-                cells.append(_FrameCells(frames.cv, q, knots, frames.kv, frames.p))
-            on[check] = cells[0].certify(check if rows is None else rows[check], out[1][check], out[3][check])
+            on[check] = certify(rows[check], out[1][check], out[3][check])
         return on
 
-    # Without a guess, a probe of every 32nd query first: when few of them settle (queries well
-    # off the surface), every query goes to the general search straight away.
     n = len(q)
-    probe = np.arange(0, n, 32) if guess is None and n >= 512 else None
-    if probe is not None and 8 * np.count_nonzero(settle(probe, frames.newton(start(probe), probe,
-                                                                          local=True))) < len(probe):
-        t, w, f, on = np.zeros(n), np.zeros(n), np.full(n, np.inf), np.zeros(n, dtype=bool)
-        pos, s_t, s_w = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3))
-    else:
-        t, w, pos, f, conv, s_t, s_w = frames.newton(start(None), local=True)
-        on = settle(None, (t, w, pos, f, conv))
+    start = frames.sample_start(samples_per_span) if guess is None else guess[1 - direction]
+    t, w, pos, f, conv, s_t, s_w = frames.newton(start, local=True, warm=guess is not None)
+    on = f <= on_surface2
+    check = np.flatnonzero(conv & ~on)
+    # Without a guess, the certificate for every 32nd query first: when few of those settle
+    # (queries well off the surface), every query goes to the general search straight away
+    # (Newton's results dropped: the certificate would mostly fail on the others too).
+    if guess is None and n >= 512:
+        probe = check[check % 32 == 0]
+        if len(probe):
+            on[probe] = certify(probe, w[probe], f[probe])
+        if 8 * np.count_nonzero(on[::32]) < len(on[::32]):
+            t, w, f, on, check = np.zeros(n), np.zeros(n), np.full(n, np.inf), np.zeros(n, dtype=bool), check[:0]
+            pos, s_t, s_w = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3))
+        else:
+            check = check[check % 32 != 0]
+    if len(check):
+        on[check] = certify(check, w[check], f[check])
     if guess is not None and not on.all():
         again = np.flatnonzero(~on)              # a guess that led astray: once more from the samples
         retry = frames.newton(frames.sample_start(samples_per_span, again), again, local=True)

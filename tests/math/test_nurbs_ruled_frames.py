@@ -335,8 +335,8 @@ def test_certified_local_minima_are_global(make, moving):
 
 @pytest.mark.parametrize("kind", ["near", "box"])
 def test_large_batches_match_the_general_search(kind):
-    """Batches of >= 512 queries (the probe of every 32nd query decides whether the lean solve
-    runs at all): near a ribbon whose end moves (most settled here) and in a box around it
+    """Batches of >= 512 queries (the certificate of every 32nd query decides whether the others
+    get it at all): near a ribbon whose end moves (most settled here) and in a box around it
     (most left to the general search), the distances and points equal the general search's,
     and never exceed per-frame brute force."""
     anim, ku, kv, du, dv = _end_moving(_ribbon, frames=4, scale=0.3)
@@ -463,3 +463,82 @@ def test_exact_frame_bounds_certify_where_the_common_ones_cannot(make):
     left = conv & ~common & (noise[:, 0] < 0.1)                        # near the surface
     assert np.count_nonzero(left) > n / 8
     assert np.count_nonzero(ok & left) > 0.5 * np.count_nonzero(left)
+
+
+@pytest.mark.parametrize("make", SURFACES)
+def test_frames_evaluate_from_coefficients_matches_surface_derivatives(make):
+    """The Horner path on kept span coefficients (``at`` = (spans, coefficients), as Newton's
+    later steps use) gives the rows' curve derivatives too, as the basis-function path does."""
+    anim, *_ = _animated(make)
+    rng = np.random.default_rng(5)
+    frames = rng.integers(0, len(anim), 150)
+    search, knots, degree, linear = _frames_search(anim, frames, np.zeros((150, 3)), make)
+    lo, hi = nb.knot_domain(knots, degree)
+    v = rng.uniform(lo, hi, 150)
+    v[:15] = nb.span_breaks(knots, degree)[rng.integers(0, len(nb.span_breaks(knots, degree)), 15)]
+    rows = np.moveaxis(anim[frames], linear + 1, 1)
+    a = nb.curve_derivatives(rows[:, 0], knots, degree, v, 2)
+    b = nb.curve_derivatives(rows[:, 1], knots, degree, v, 2)
+    for sub, at in ((None, slice(None)), (np.arange(1, 150, 4), slice(1, 150, 4))):
+        span = search.span_of(v[at])
+        ea, ed = search.evaluate(sub, v[at], 2, (span, search.coefficients(sub, span)))
+        np.testing.assert_allclose(np.moveaxis(ea, 1, 2), a[:, at], atol=1e-10)
+        np.testing.assert_allclose(np.moveaxis(ed, 1, 2), (b - a)[:, at], atol=1e-10)
+
+
+@pytest.mark.parametrize("make", SURFACES)
+def test_warm_newton_matches_the_cold_one(make):
+    """``warm`` (the first evaluation from the basis functions, span coefficients only for the
+    rows that step on) changes only roundoff: from guesses that are exact (most rows: the
+    branch that steps only the others), close (a Taylor step) and far (several steps, across
+    spans), the same flags and, within roundoff, the same points, parameters and partials;
+    the settled points are surface points on their query."""
+    anim, ku, kv, du, dv = _animated(make, seed=6)
+    rng = np.random.default_rng(21)
+    n = 300
+    frames = rng.integers(0, len(anim), n)
+    (ulo, uhi), (vlo, vhi) = nb.knot_domain(ku, du), nb.knot_domain(kv, dv)
+    u, v = rng.uniform(ulo, uhi, n), rng.uniform(vlo, vhi, n)
+    q = nb.surface_point(anim[frames], ku, kv, du, dv, u, v)
+    search, knots, degree, linear = _frames_search(anim, frames, q, make)
+    lo, hi = nb.knot_domain(knots, degree)
+    guess = (v if linear == 0 else u).copy()
+    guess[200:260] += rng.normal(scale=1e-7, size=60)
+    guess[260:] = rng.uniform(lo, hi, 40)
+    for rows in (None, np.arange(0, n, 2)):
+        g = guess if rows is None else guess[rows]
+        cold = search.newton(g, rows, local=True)
+        warm = search.newton(g, rows, local=True, warm=True)
+        np.testing.assert_array_equal(cold[4], warm[4])
+        for x, y in zip(cold[:4] + cold[5:], warm[:4] + warm[5:]):
+            np.testing.assert_allclose(x, y, rtol=0, atol=1e-9)
+        t, w, pos, f, conv = warm[:5]
+        assert conv.mean() > 0.8
+        (tlo, thi) = (ulo, uhi) if linear == 0 else (vlo, vhi)
+        lin = tlo + t * (thi - tlo)
+        uu, vv = (lin, w) if linear == 0 else (w, lin)
+        fr = frames if rows is None else frames[rows]
+        on = f <= search.on_surface2
+        assert on[:100 if rows is None else 50].all()
+        point = nb.surface_point(anim[fr], ku, kv, du, dv, uu, vv)
+        np.testing.assert_allclose(pos[on], point[on], atol=1e-12)
+        np.testing.assert_allclose(pos[on], (q if rows is None else q[rows])[on], atol=1e-9)
+
+
+def test_large_batches_far_off_the_surface_get_the_general_search():
+    """A batch of >= 512 queries well off a moving ribbon: the certificate of every 32nd query
+    fails, so every query gets the general search's answer (exactly), never farther than per-frame
+    brute force."""
+    anim, ku, kv, du, dv = _end_moving(_ribbon, frames=4, scale=0.3)
+    rng = np.random.default_rng(13)
+    n = 640
+    frames = np.repeat(np.arange(4), n // 4)
+    q = nb.surface_point(anim[frames], ku, kv, du, dv, rng.uniform(0, 1, n), rng.uniform(0, 4, n))
+    q += rng.choice([-1.0, 1.0], size=(n, 1)) * rng.uniform(2.5, 4.0, size=(n, 1)) * np.array([0.0, 1.0, 0.0])
+    cv = anim[frames]
+    u, v, pos, dist = nb.closest_point_on_surface(cv, ku, kv, du, dv, q)
+    gu, gv, gpos, gf = _general(cv, q, ku, kv, du, dv)
+    np.testing.assert_array_equal(dist, np.sqrt(gf))
+    np.testing.assert_array_equal(pos, gpos)
+    brute = np.concatenate([_brute_frame(anim[f], ku, kv, du, dv, q[frames == f]) for f in range(4)])
+    assert np.all(dist <= brute + 1e-9)
