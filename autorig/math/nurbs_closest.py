@@ -386,9 +386,14 @@ class _RuledShape:
         return _Cells(nets, breaks, self.p, self.kinks)
 
     def voxels(self, queries: int) -> _Voxels | None:
-        """The voxel grid, built for the first batch of at least ``_GRID_QUERIES`` queries (it
-        pays for itself over thousands of queries), then kept for every batch; None before."""
-        if self._voxels is None and queries >= _GRID_QUERIES:
+        """The voxel grid for a batch of at least ``_GRID_QUERIES`` queries (it pays for itself
+        over thousands of queries; built for the first such batch, then kept); None for a smaller
+        batch, whether or not the grid exists. The grid's route and the cell search's agree only
+        to the Newton tolerance, so which one a query takes depends on its own batch alone,
+        never on what the process solved before (the same inputs give the same bits)."""
+        if queries < _GRID_QUERIES:
+            return None
+        if self._voxels is None:
             self._voxels = _Voxels(self)
         return self._voxels
 

@@ -511,3 +511,20 @@ def test_settle_on_an_interval_ending_at_a_kink():
     r = probe.settle(np.array([0]), np.zeros(1), np.zeros(1), np.ones(1))
     assert r[1][0] == 1.0
     np.testing.assert_allclose(r[6], right, atol=1e-9)
+
+
+def test_a_small_batch_does_not_depend_on_an_earlier_large_one():
+    """The voxel grid is cached per surface; a batch too small to build it must not take it when an
+    earlier large batch left it behind: the two routes agree only to the Newton tolerance, so the
+    same queries would give different bits depending on what the process solved before."""
+    cvs, ku, kv, du, dv = _ribbon()
+    cvs = cvs + np.array([0.0, 0.0, 1e-3])         # a surface no other test has cached
+    rng = np.random.default_rng(12)
+    small = rng.uniform([-0.5, -1.0, -1.0], [6.5, 1.0, 1.0], size=(300, 3))
+    nc._ruled_shape_cached.cache_clear()
+    before = nb.closest_point_on_surface(cvs, ku, kv, du, dv, small)
+    large = rng.uniform([-0.5, -1.0, -1.0], [6.5, 1.0, 1.0], size=(nc._GRID_QUERIES, 3))
+    nb.closest_point_on_surface(cvs, ku, kv, du, dv, large)      # builds and caches the grid
+    after = nb.closest_point_on_surface(cvs, ku, kv, du, dv, small)
+    for b, a in zip(before, after):
+        np.testing.assert_array_equal(a, b)
