@@ -318,13 +318,7 @@ def test_settled_voxels_hold_the_minimum_on_a_convex_run(make):
     q = vox.origin + (ijk + frac) * vox.size
     lo_d, hi_d = nb.knot_domain(knots, degree)
     vs = np.linspace(lo_d, hi_d, 8001)
-    a, b = nb.curve_point(rows_cv[0], knots, degree, vs), nb.curve_point(rows_cv[1], knots, degree, vs)
-    d = b - a
-    dd = np.maximum(np.sum(d * d, -1), 1e-300)
-    w = q[:, None, :] - a[None]
-    t = np.clip(np.sum(w * d, -1) / dd, 0, 1)
-    r = w - t[..., None] * d
-    fv = np.sum(r * r, -1)                                                  # (n, 8001) F(v)
+    fv = _f_along(rows_cv, knots, degree, q, vs)                             # (n, 8001) F(v)
     lo, hi = vox.lo[pick], vox.hi[pick]
     in_run = (vs[None] >= lo[:, None]) & (vs[None] <= hi[:, None])
     best_in = np.where(in_run, fv, np.inf).min(axis=1)
@@ -423,13 +417,7 @@ def test_candidate_voxels_hold_the_minimum(make):
     q = vox.origin + (np.stack(np.unravel_index(pick, vox.dims), -1) + frac) * vox.size
     lo_d, hi_d = nb.knot_domain(knots, degree)
     vs = np.linspace(lo_d, hi_d, 8001)
-    a, b = nb.curve_point(rows_cv[0], knots, degree, vs), nb.curve_point(rows_cv[1], knots, degree, vs)
-    d = b - a
-    dd = np.maximum(np.sum(d * d, -1), 1e-300)
-    w = q[:, None, :] - a[None]
-    t = np.clip(np.sum(w * d, -1) / dd, 0, 1)
-    r = w - t[..., None] * d
-    fv = np.sum(r * r, -1)                                                  # (n, 8001) F(v)
+    fv = _f_along(rows_cv, knots, degree, q, vs)                             # (n, 8001) F(v)
     best_in = np.full(len(pick), np.inf)
     for j in range(nc._CANDIDATES):
         has = vox.candidate_count[pick] > j
