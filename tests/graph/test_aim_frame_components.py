@@ -98,34 +98,6 @@ def test_local_axes_frame_is_frame_from_axes(axes):
     assert _aim_frame_local(aim_vector, up_vector).tobytes() == frame_from_axes(aim_vector, up_vector).tobytes()
 
 
-@pytest.mark.parametrize("up", [(0.0, 1.0, 0.0), (-0.0, 1.0, 0.0), (0.0, -1.0, -0.0), (0.0, 0.0, 3.0), (1.0, 0.0, 0.0)])
-def test_world_axis_up_skips_zero_products_with_the_same_bits(up):
-    """A constant up along a world axis (scene up) takes the sparse products (zero entries skipped;
-    a -0.0 entry keeps the full ones): the same bits as the packed steps, on aims that include
-    world axes (whose frames hold exact zeros, where the sign of a zero could show)."""
-    rng = np.random.default_rng(11)
-    aim = rng.normal(size=(300, 3)) * rng.uniform(0.01, 100.0, size=(300, 1))
-    axes = np.array([[1.0, 0, 0], [0, 0, 1.0], [-1.0, 0, 0], [0, 0, -1.0], [0.0, -0.0, 1.0], [1.0, 1.0, 0.0]])
-    up = np.array(up)
-    axes = axes[np.abs(np.cross(axes, up)).max(axis=1) > 0.0]   # not along the up (degenerate)
-    aim[:len(axes)] = axes
-    carry = {}
-    got = matrix_from_components(_aim_frame_animated(aim, up, carry))
-    frame, last_aim, _ = _packed_frame(aim, up)
-    assert got.tobytes() == frame.tobytes()
-    assert np.array_equal(carry["aim"], last_aim)
-
-
-def test_parallel_screen_on_the_squared_side_length_is_the_norm_screen():
-    """``|a × u|² > _PARALLEL_EPS_SQ`` decides exactly as ``sqrt(|a × u|²) > _PARALLEL_EPS``."""
-    from autorig.graph.nodes.constraints import _PARALLEL_EPS, _PARALLEL_EPS_SQ
-
-    x = np.array([_PARALLEL_EPS_SQ])
-    near = np.concatenate([x, np.nextafter(x, 0.0), np.nextafter(x, 1.0), np.nextafter(np.nextafter(x, 1.0), 1.0),
-                           x * (1 + np.linspace(-1e-12, 1e-12, 101))])
-    assert np.array_equal(near > _PARALLEL_EPS_SQ, np.sqrt(near) > _PARALLEL_EPS)
-
-
 def test_nearly_parallel_up_is_left_to_the_general_path():
     """An up whose cross product with the aim is just under the parallel screen: no fast answer."""
     aim = np.tile([1.0, 0.0, 0.0], (4, 1))

@@ -64,8 +64,6 @@ Conventions (rigging-math §1–§2):
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from autorig.graph.node import Attr, NodeType, register_node
@@ -646,30 +644,6 @@ def _aim_rotation_comp(aim, up, aim_vector=(1.0, 0.0, 0.0), up_vector=(0.0, 1.0,
     return components_matmul(world, components_transpose(matrix_components(local)))
 
 
-def _all_above(x, t) -> bool:
-    """``np.all(x > t)`` by a reduction (NaN-propagating: a NaN fails, as in the comparison)."""
-    return bool(np.minimum.reduce(x, axis=None, initial=np.inf) > t)
-
-
-def _any_at_most(x, t) -> bool:
-    """``np.any(x <= t)`` by a reduction (NaN-ignoring: a NaN never passes, as in the comparison)."""
-    return bool(np.fmin.reduce(x, axis=None, initial=np.inf) <= t)
-
-
-def _sqrt_threshold(t: float) -> float:
-    """The largest double ``x`` with ``sqrt(x) <= t``: ``sqrt(y) > t`` is then ``y > x`` (sqrt is
-    correctly rounded, so monotone), without the square root."""
-    x = t * t
-    while np.sqrt(x) > t:
-        x = np.nextafter(x, 0.0)
-    while np.sqrt(np.nextafter(x, np.inf)) <= t:
-        x = np.nextafter(x, np.inf)
-    return float(x)
-
-
-_PARALLEL_EPS_SQ = _sqrt_threshold(_PARALLEL_EPS)
-
-
 # aimVector X, upVector Y: their frame is the identity
 _DEFAULT_AIM_AXES = np.array([1.0, 0.0, 0.0, 0.0, 1.0, 0.0]).tobytes()
 
@@ -696,40 +670,26 @@ def _aim_frame_animated(aim, up, carry):
     if aim.ndim != 2 or up.shape not in (aim.shape, (3,)):
         return None
     n = np.sqrt(aim[:, 0] * aim[:, 0] + aim[:, 1] * aim[:, 1] + aim[:, 2] * aim[:, 2])
-    if not _all_above(n, _EPS):
+    if not np.all(n > _EPS):
         return None
     a = [aim[:, c] / n for c in range(3)]                                  # normalize(aim)
-    n_up = np.sqrt(up[..., 0] * up[..., 0] + up[..., 1] * up[..., 1] + up[..., 2] * up[..., 2])
-    if not _all_above(n_up, _EPS):
+    n = np.sqrt(up[..., 0] * up[..., 0] + up[..., 1] * up[..., 1] + up[..., 2] * up[..., 2])
+    if not np.all(n > _EPS):
         return None
-    u = [up[..., c] / n_up for c in range(3)]                              # normalize(up)
-    # A constant up (floats) with +0.0 entries (a world axis) skips its zero and one products
-    # (linear_combination): the same values but for the sign of a zero, which no step below can see
-    # (squared; or an ``along`` that only meets +0.0 or nonzero up entries), given a finite aim.
-    sparse = (up.ndim == 1 and all(x != 0.0 or math.copysign(1.0, x) > 0 for x in u)
-              and float(np.maximum.reduce(n, axis=None, initial=0.0)) < math.inf)
-    if sparse:
-        u = [float(x) for x in u]
-        side = (linear_combination((u[2], -u[1]), (a[1], a[2])), linear_combination((u[0], -u[2]), (a[2], a[0])),
-                linear_combination((u[1], -u[0]), (a[0], a[1])))
-        side_sq = linear_combination(side, side)
-    else:
-        side = components_cross(a, u)
-        side_sq = side[0] * side[0] + side[1] * side[1] + side[2] * side[2]
-    if not _all_above(side_sq, _PARALLEL_EPS_SQ):                          # norm(side) > _PARALLEL_EPS
+    u = [up[..., c] / n for c in range(3)]                                 # normalize(up)
+    side = components_cross(a, u)
+    if not np.all(np.sqrt(side[0] * side[0] + side[1] * side[1] + side[2] * side[2]) > _PARALLEL_EPS):
         return None
     # frame_from_axes(a, u): a normalized again, u made perpendicular to it, third column a × y
     length = np.sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2])
-    if not _all_above(length, _EPS):
+    if np.any(length <= _EPS):
         return None
     inv = 1.0 / length
     p = [x * inv for x in a]
-    along = linear_combination(u, p) if sparse else u[0] * p[0] + u[1] * p[1] + u[2] * p[2]
+    along = u[0] * p[0] + u[1] * p[1] + u[2] * p[2]
     q = [u[c] - along * p[c] for c in range(3)]
     q_len = np.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2])
-    limit = 1e-9 * np.sqrt(u[0] * u[0] + u[1] * u[1] + u[2] * u[2])
-    if (_any_at_most(q_len, float(np.fmax(limit, 1e-300))) if up.ndim == 1
-            else np.any((q_len <= limit) | (q_len <= 1e-300))):
+    if np.any((q_len <= 1e-9 * np.sqrt(u[0] * u[0] + u[1] * u[1] + u[2] * u[2])) | (q_len <= 1e-300)):
         return None
     inv = 1.0 / q_len
     q = [x * inv for x in q]
