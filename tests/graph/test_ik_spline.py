@@ -894,3 +894,49 @@ def test_span_hull_proof_of_a_short_chord_from_a_point_never_proves_a_crossing_a
     truth = (d2 < 1.0).all(axis=0) if closed else (d2[:-1] < 1.0).all(axis=0) | (d2[-1] > 1.0)
     assert not (proved & ~truth).any()
     assert proved.sum() > 0.3 * truth.sum()
+
+
+def test_joints_stay_on_the_curve_where_it_only_grazes_the_bone_length():
+    """A zig-zag degree-5 curve whose chord from the root rises just past bone 0's length and
+    falls back (two close crossings, a slope near zero between): Newton's "close enough" on
+    |chord − L| comes while the root is still a long step away. The joints must still lie on the
+    curve (to ~1e-8, by a bounded 1-D minimization of the distance, independent of the solver);
+    the old stopping rule left them 1e-6 to 3e-6 off."""
+    from scipy.optimize import minimize_scalar
+
+    from autorig.math import nurbs
+
+    rng = np.random.default_rng(501)
+    frames, n = 60, int(rng.integers(5, 14))
+    zigzag = np.where(np.arange(n) % 2, 3.0, 0.0) + 0.2 * np.arange(n)
+    cvs = np.stack([zigzag, np.linspace(0, 1, n), np.zeros(n)], -1)[None] + rng.normal(size=(frames, n, 3)) * 0.3
+    curve = NurbsCurveData.uniform(cvs, degree=5)
+    lengths = rng.uniform(0.2, 4.0, int(rng.integers(3, 10)) - 1)
+    g = Graph()
+    g.create_node("ikHandle", "ik")
+    g.set_attr("ik.solver", "ikSplineSolver")
+    joints = []
+    for i, t in enumerate([(0.0, 0.0, 0.0)] + [(float(L), 0.0, 0.0) for L in lengths]):
+        j = f"j{i}"
+        g.create_node("joint", j)
+        if i:
+            g.parent(j, f"j{i - 1}")
+        g.set_attr(f"{j}.translate", t)
+        g.set_attr(f"ik.joint[{i}].jointTranslate", t)
+        if i < len(lengths):
+            g.connect(f"ik.outRotate[{i}]", f"{j}.rotate")
+        joints.append(j)
+    g.connect("ik.outTranslate[0]", "j0.translate")
+    g.set_attr("ik.inCurve", curve)
+    out = g.evaluate([f"{j}.worldMatrix" for j in joints])
+    frame = 17                                   # the grazing frame
+    lo, hi = curve.domain
+    u = np.linspace(lo, hi, 200001)
+    dense = nurbs.curve_point(curve.cvs[frame], curve.knots, 5, u)
+    for j in joints[1:4]:
+        p = np.asarray(out[f"{j}.worldMatrix"])[frame, :3, 3]
+        k = int(np.argmin(np.linalg.norm(dense - p, axis=-1)))
+        dist = minimize_scalar(
+            lambda x: np.linalg.norm(nurbs.curve_point(curve.cvs[frame], curve.knots, 5, np.array([x]))[0] - p),
+            bounds=(u[max(k - 1, 0)], u[min(k + 1, len(u) - 1)]), method="bounded", options={"xatol": 1e-14}).fun
+        assert dist < 1e-7, (j, dist)

@@ -803,11 +803,18 @@ def _short_before_cubic(b, E, L, x, closed: bool = False):
     return ok
 
 
+#: The largest last Newton step (in the span's parameter) after which a frame is done: a
+#: regular crossing's is ~tol_f / |C′|, far below; a grazing one's can be 1e-4 or more.
+_DONE_STEP = 1e-5
+
+
 def _newton_chord(E, L, tol_f, x, iterations: int, x_max=None, full_steps: int = 2):
     """Newton on ``|chord(x)| = L`` with ``|chord(x)|² = Σ E_n xⁿ`` (``E_n (n,)``, None for
     zero; ``L``, ``tol_f`` scalars or ``(n,)``), from ``x (n,)``: ``full_steps`` steps on every
     frame, then only on the frames left. A frame is done one step after ``|chord − L| <=
-    tol_f`` (from there the step lands within ~tol_f²). ``x_max (n,)``: after the full steps,
+    tol_f`` with a step below ``_DONE_STEP`` (from there the step lands within ~tol_f²; where
+    the chord only grazes L, |chord − L| is small while the root is still a long step away,
+    and such a frame goes on stepping). ``x_max (n,)``: after the full steps,
     frames still iterating past it with the chord there still short stop, not done (their
     root lies past the span: the caller goes on in the next one). Returns ``(x, done (n,)
     bool)``."""
@@ -823,6 +830,7 @@ def _newton_chord(E, L, tol_f, x, iterations: int, x_max=None, full_steps: int =
         f /= d
         f += f
         x = x - f                                    # f / f′ with f′ = Q′ / (2√Q)
+        near &= np.abs(f) <= _DONE_STEP
         if near.all():
             if idx is None:
                 return x, near
