@@ -14,9 +14,11 @@ from autorig.graph.nodes.ik_spline import PowerBasisCurve
 
 
 def build_spline_chain(g, n_joints, bone, *, parent=None, along=(1.0, 0.0, 0.0), joint_orients=None):
+    """Joints j0… under ``parent`` along ``along``, ``bone`` apart (one length, or one per bone)."""
     g.create_node("ikHandle", "ik")
     g.set_attr("ik.solver", "ikSplineSolver")
     along = np.asarray(along, float)
+    bones = np.broadcast_to(np.asarray(bone, float), (max(n_joints - 1, 0),))
     for i in range(n_joints):
         j = f"j{i}"
         g.create_node("joint", j)
@@ -24,7 +26,7 @@ def build_spline_chain(g, n_joints, bone, *, parent=None, along=(1.0, 0.0, 0.0),
             g.parent(j, parent)
         elif i:
             g.parent(j, f"j{i - 1}")
-        t = np.zeros(3) if i == 0 else along * bone
+        t = np.zeros(3) if i == 0 else along * bones[i - 1]
         g.set_attr(f"{j}.translate", t)
         g.set_attr(f"ik.joint[{i}].jointTranslate", t)
         if joint_orients is not None:
@@ -713,6 +715,28 @@ def test_bernstein_proof_of_a_short_chord_never_proves_a_crossing_away():
     assert not (opened & ~closed & (Q[-1] < 1.0)).any()
 
 
+def _fast_and_general(translates, cvs, setup=None):
+    """outRotate (F, bones, 3) of an ikSplineSolver on the animated curve ``cvs`` (F, n, 3) with
+    rest ``translates``, twice: constant rest data (the framed fast path) and the same rest data
+    animated (the general batched path). ``setup(g)`` sets whatever else the case needs."""
+    frames = len(cvs)
+
+    def solve(animated_rest):
+        g = Graph()
+        g.create_node("ikHandle", "k")
+        g.set_attr("k.solver", "ikSplineSolver")
+        for i, t in enumerate(translates):
+            g.set_attr(f"k.joint[{i}].jointTranslate", np.tile(t, (frames, 1)) if animated_rest else t)
+        g.set_attr("k.inCurve", NurbsCurveData.uniform(cvs, 3))
+        if setup is not None:
+            setup(g)
+        plugs = [f"k.outRotate[{i}]" for i in range(len(translates) - 1)]
+        out = g.evaluate(plugs)
+        return np.stack([np.broadcast_to(np.asarray(out[p]), (frames, 3)) for p in plugs], 1)
+
+    return solve(False), solve(True)
+
+
 @pytest.mark.parametrize("zero_at", [3, 6])
 def test_spline_zero_length_rest_bone_on_an_animated_curve(zero_at):
     # a zero rest bone (its joint on the previous one) on an animated curve crashed the framed
@@ -722,19 +746,8 @@ def test_spline_zero_length_rest_bone_on_an_animated_curve(zero_at):
     cvs = np.stack([np.linspace(0, 7, 8), np.zeros(8), np.zeros(8)], -1) + rng.normal(size=(F, 8, 3)) * 0.3
     cvs[:, 0] = 0.0
 
-    def solve(animated_rest):
-        g = Graph()
-        g.create_node("ikHandle", "k")
-        g.set_attr("k.solver", "ikSplineSolver")
-        for i in range(n):
-            t = (0.0, 0.0, 0.0) if i in (0, zero_at) else (1.0, 0.0, 0.0)
-            g.set_attr(f"k.joint[{i}].jointTranslate", np.tile(t, (F, 1)) if animated_rest else t)
-        g.set_attr("k.inCurve", NurbsCurveData.uniform(cvs, 3))
-        plugs = [f"k.outRotate[{i}]" for i in range(n - 1)]
-        out = g.evaluate(plugs)
-        return np.stack([np.broadcast_to(np.asarray(out[p]), (F, 3)) for p in plugs], 1)
-
-    fast, general = solve(False), solve(True)
+    translates = [(0.0, 0.0, 0.0) if i in (0, zero_at) else (1.0, 0.0, 0.0) for i in range(n)]
+    fast, general = _fast_and_general(translates, cvs)
     assert np.isfinite(fast).all()
     np.testing.assert_allclose(fast, general, atol=1e-6)     # degrees
 
@@ -848,15 +861,9 @@ def test_zero_length_rest_bone_fast_path_matches_general_path(zero, up_type):
     up[:, :3, :3] = np.linalg.qr(rng.normal(size=(F, 3, 3)))[0]
     up[:, :3, 3] = rng.normal(size=(F, 3)) * 5.0
 
-    def solve(animated_rest):
-        g = Graph()
-        g.create_node("ikHandle", "k")
-        g.set_attr("k.solver", "ikSplineSolver")
+    def setup(g):
         for i in range(n):
-            t = (0.0, 0.0, 0.0) if i == 0 or i in zero else (1.2, 0.1 * (i % 3), 0.0)
-            g.set_attr(f"k.joint[{i}].jointTranslate", np.tile(t, (F, 1)) if animated_rest else t)
             g.set_attr(f"k.joint[{i}].jointOrient", (5.0 * i, 10.0, 0.0))
-        g.set_attr("k.inCurve", NurbsCurveData.uniform(cvs, 3))
         g.set_attr("k.twist", 30.0)
         g.set_attr("k.roll", 10.0)
         if up_type is not None:
@@ -866,11 +873,9 @@ def test_zero_length_rest_bone_fast_path_matches_general_path(zero, up_type):
             g.set_attr("k.dWorldUpMatrixEnd", up[::-1].copy())
             g.set_attr("k.dWorldUpVector", (0.2, 1.0, 0.1))
             g.set_attr("k.dWorldUpVectorEnd", (0.0, 0.3, 1.0))
-        plugs = [f"k.outRotate[{i}]" for i in range(n - 1)]
-        out = g.evaluate(plugs)
-        return np.stack([np.asarray(out[p]) for p in plugs], 1)
 
-    fast, general = solve(False), solve(True)
+    translates = [(0.0, 0.0, 0.0) if i == 0 or i in zero else (1.2, 0.1 * (i % 3), 0.0) for i in range(n)]
+    fast, general = _fast_and_general(translates, cvs, setup)
     assert np.isfinite(fast).all()
     np.testing.assert_allclose(fast, general, atol=1e-7)     # degrees
 
@@ -913,28 +918,15 @@ def test_joints_stay_on_the_curve_where_it_only_grazes_the_bone_length():
     curve = NurbsCurveData.uniform(cvs, degree=5)
     lengths = rng.uniform(0.2, 4.0, int(rng.integers(3, 10)) - 1)
     g = Graph()
-    g.create_node("ikHandle", "ik")
-    g.set_attr("ik.solver", "ikSplineSolver")
-    joints = []
-    for i, t in enumerate([(0.0, 0.0, 0.0)] + [(float(L), 0.0, 0.0) for L in lengths]):
-        j = f"j{i}"
-        g.create_node("joint", j)
-        if i:
-            g.parent(j, f"j{i - 1}")
-        g.set_attr(f"{j}.translate", t)
-        g.set_attr(f"ik.joint[{i}].jointTranslate", t)
-        if i < len(lengths):
-            g.connect(f"ik.outRotate[{i}]", f"{j}.rotate")
-        joints.append(j)
-    g.connect("ik.outTranslate[0]", "j0.translate")
+    joints = build_spline_chain(g, len(lengths) + 1, lengths)
     g.set_attr("ik.inCurve", curve)
-    out = g.evaluate([f"{j}.worldMatrix" for j in joints])
+    points = world(g, joints)[..., :3, 3]        # (F, joints, 3)
     frame = 17                                   # the grazing frame
     lo, hi = curve.domain
     u = np.linspace(lo, hi, 200001)
     dense = nurbs.curve_point(curve.cvs[frame], curve.knots, 5, u)
-    for j in joints[1:4]:
-        p = np.asarray(out[f"{j}.worldMatrix"])[frame, :3, 3]
+    for j in (1, 2, 3):
+        p = points[frame, j]
         k = int(np.argmin(np.linalg.norm(dense - p, axis=-1)))
         dist = minimize_scalar(
             lambda x: np.linalg.norm(nurbs.curve_point(curve.cvs[frame], curve.knots, 5, np.array([x]))[0] - p),
