@@ -166,7 +166,8 @@ class BuildContext:
 
     def rest_world(self, joint: str) -> np.ndarray:
         """(4, 4) rest world matrix of a deform joint (spec joints and joints components added);
-        for any other node (a helper joint or transform) its world matrix in the graph now."""
+        for any other node (a helper joint or transform) its world matrix in the graph now.
+        Read-only, like every rest pose array: later components read the same one."""
         for name, _parent, world, _order in self.extra_joints:
             if name == joint:
                 return world
@@ -185,7 +186,9 @@ class BuildContext:
         """A new deform joint (e.g. a twist joint) under ``parent`` at rest world matrix ``world`` (4, 4),
         its rest rotation frozen into jointOrient. It is skinned and exported like a spec joint."""
         make_joint(self.graph, name, parent, affine_inverse(self.rest_world(parent)) @ world, rotate_order)
-        self.extra_joints.append((name, parent, np.array(world, dtype=np.float64), rotate_order))
+        rest = np.array(world, dtype=np.float64)
+        rest.flags.writeable = False  # rest_world hands it out, like the rest skeleton's own
+        self.extra_joints.append((name, parent, rest, rotate_order))
         return name
 
     def rest_skeleton(self) -> RestSkeleton:

@@ -31,7 +31,7 @@ Results are in world space at rest: the joint's local matrix is
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 
@@ -84,6 +84,13 @@ class RestSkeleton:
     _indices: dict[str, int] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
+        # Read-only views: every component reads the rest pose, so none may change it under the others.
+        for f in fields(self):
+            value = getattr(self, f.name) if f.init else None
+            if isinstance(value, np.ndarray) and value.flags.writeable:
+                view = value.view()
+                view.flags.writeable = False
+                object.__setattr__(self, f.name, view)
         object.__setattr__(self, "_indices", {n: i for i, n in enumerate(self.names)})
 
     def index(self, name: str) -> int:

@@ -439,13 +439,18 @@ class MeshData:
 
     @cached_property
     def vertex_normals(self) -> np.ndarray:
-        """Given normals, else area-weighted face normals summed per vertex (…, V, 3), unit or zero."""
+        """Given normals, else area-weighted face normals summed per vertex (…, V, 3), unit or zero.
+        Read-only: cached on the mesh and shared by every reader."""
         n = self._summed_face_normals() if self.normals is None else self.normals
         length = np.sqrt(np.einsum("...i,...i->...", n, n))[..., None]
         out = np.empty(n.shape)                                    # C order, whatever n's layout
         if (length > 1e-300).all():
-            return np.divide(n, length, out=out)
-        return np.divide(n, np.maximum(length, 1e-300), out=out) * (length > 1e-300)
+            np.divide(n, length, out=out)
+        else:
+            np.divide(n, np.maximum(length, 1e-300), out=out)
+            out *= length > 1e-300
+        out.flags.writeable = False
+        return out
 
     def _summed_face_normals(self) -> np.ndarray:
         """Σ over the faces around each vertex of ``(b − a) × (c − a)`` (length 2·area): (…, V, 3).

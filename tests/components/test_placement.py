@@ -51,3 +51,18 @@ def test_a_helper_transform_sits_at_its_rest_world(parent):
     np.testing.assert_allclose(ctx.world_matrix(node), WORLD, atol=1e-12)
     np.testing.assert_array_equal(ctx.graph.get_attr(f"{node}.scale"), [1.0, 1.0, 1.0])  # exactly: rigid
     assert ctx.graph.source(f"{node}.parentMatrix") == (None if parent is None else f"{parent}.worldMatrix")
+
+
+def test_the_rest_pose_a_component_reads_is_read_only():
+    """A component that wrote into a rest world matrix would move the joint for every component
+    after it; the arrays handed out refuse the write instead."""
+    ctx = _context()
+    before = np.array(ctx.rest_world("lowerarm"))
+    twist = ctx.add_joint("lowerarm_twist", "lowerarm", WORLD)
+    for joint in ("lowerarm", twist):
+        with pytest.raises(ValueError, match="read-only"):
+            ctx.rest_world(joint)[0, 3] = 99.0
+    with pytest.raises(ValueError, match="read-only"):
+        ctx.rest.world[0, 0, 3] = 99.0
+    np.testing.assert_array_equal(ctx.rest_world("lowerarm"), before)
+    np.testing.assert_array_equal(ctx.rest_world(twist), WORLD)

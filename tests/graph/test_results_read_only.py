@@ -131,3 +131,15 @@ def test_a_stored_animated_input_asked_for_alone_comes_read_only():
     np.testing.assert_array_equal(out, frames)
     _try_to_write(out)
     np.testing.assert_array_equal(g.evaluate(["t.translate"])["t.translate"], frames)
+
+
+def test_a_meshs_cached_vertex_normals_are_read_only():
+    """Normals are computed once per mesh and every reader gets the same array: a writer would
+    bend them for all. Here a unit square in z = 0 of two triangles: every normal is +z."""
+    from autorig.graph.data import MeshData
+
+    square = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [1.0, 1.0, 0.0], [0.0, 1.0, 0.0]])
+    for vertices in (square, np.stack([square, square + 1.0])):           # constant, then 2 frames
+        mesh = MeshData(vertices, np.array([[0, 1, 2], [0, 2, 3]]))
+        _try_to_write(mesh.vertex_normals)
+        np.testing.assert_array_equal(mesh.vertex_normals, np.broadcast_to([0.0, 0.0, 1.0], vertices.shape))
