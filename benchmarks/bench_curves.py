@@ -1,8 +1,18 @@
 """Curves, surfaces, motionPath and skinCluster nodes: time per 1,000 frames over a 10,000-frame batch.
 
-Each row evaluates a small network through ``Graph.evaluate`` (default chunking) and
-reports the best of a few runs, in microseconds per 1,000 frames. Target (issue 3):
-each node under 5 ms per 10,000 frames, i.e. under 500 µs per 1,000 frames.
+Each row evaluates a small network through ``Graph.evaluate`` (default chunking), in CPU
+microseconds per 1,000 frames. Target (issue 3): each node under 5 ms per 10,000 frames, i.e.
+under 500 µs per 1,000 frames.
+
+Two rows per network, both the best of a few runs:
+
+- "first evaluation" is the first evaluation of a freshly built graph with the
+  library's process-wide content caches emptied: what a bake, which evaluates its clip once,
+  pays. Whatever a node builds lazily for a constant input (a curve's arc-length table, a
+  ribbon's voxel grid, a mesh's triangle grid) is in it;
+- "warm" is a repeated evaluation of the same graph, those caches built: what an
+  interactive tool or a second clip on the same rig pays.
+
 Rows whose name says "animated curve" rebuild the curve (and its arc-length table) every
 frame; the others animate only the query.
 
@@ -13,7 +23,9 @@ instead of 0.17 ms. The CLI should do the same (see the curves engineer's report
 
 from __future__ import annotations
 
+import gc
 import os
+import sys
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
@@ -25,7 +37,8 @@ from autorig.graph import Graph
 from autorig.graph.data import MeshData
 
 FRAMES = 10_000
-TARGET = "< 500 us per 1000 frames (5 ms / 10k)"
+UNIT = "µs/1000 frames"
+TARGET = "< 500 µs/1000 frames (5 ms per 10,000)"
 CVS = np.array([[0, 0, 0], [1, 0.5, 0], [2, -0.5, 0.3], [3, 0.4, 0], [4, 0, 0], [5, 1, 0], [6, 0, 0.0]])
 
 
@@ -59,6 +72,30 @@ def _time(g, plugs, inputs, repeats=7) -> tuple[float, float]:
         wall = min(wall, time.perf_counter() - t0)
     scale = 1000 * 1e6 / FRAMES
     return cpu * scale, wall * scale
+
+
+def _clear_process_caches() -> None:
+    """Empty every ``functools`` cache of the library's modules: the caches that outlive a graph
+    (e.g. a ribbon's shape and voxel grid, kept by surface content)."""
+    for name, module in list(sys.modules.items()):
+        if name == "autorig" or name.startswith("autorig."):
+            for obj in vars(module).values():
+                if callable(getattr(obj, "cache_clear", None)):
+                    obj.cache_clear()
+
+
+def _time_first(build, repeats=5) -> float:
+    """CPU µs per 1000 frames of the first evaluation of a freshly built graph, process-wide
+    caches emptied first (what one bake pays); best of ``repeats``."""
+    best = np.inf
+    for _ in range(repeats):
+        _clear_process_caches()
+        g, plugs, inputs = build()
+        gc.collect()
+        c0 = time.process_time()
+        g.evaluate(plugs, inputs)
+        best = min(best, time.process_time() - c0)
+    return best * 1000 * 1e6 / FRAMES
 
 
 def _rng():
@@ -248,15 +285,16 @@ def cases():
 def run() -> list[dict]:
     rows = []
     for name, build in cases().items():
+        first = _time_first(build)
         g, plugs, inputs = build()
-        cpu, wall = _time(g, plugs, inputs)
-        rows.append({"benchmark": name, "value": round(cpu, 1),
-                     "unit": "us CPU per 1000 frames (10k-frame batch)", "target": TARGET,
-                     "wall_us": round(wall, 1)})
+        warm, wall = _time(g, plugs, inputs)
+        rows.append({"benchmark": f"{name}: first evaluation", "value": round(first, 1), "unit": UNIT,
+                     "target": TARGET})
+        rows.append({"benchmark": f"{name}: warm", "value": round(warm, 1), "unit": UNIT,
+                     "target": TARGET, "wall_us": round(wall, 1)})
     return rows
 
 
 if __name__ == "__main__":
     for row in run():
-        print(f"{row['benchmark']:<70} {row['value']:>9.1f} {row['unit']}  (wall {row['wall_us']:.1f})"
-              f"  target {row['target']}")
+        print(f"{row['benchmark']:<85} {row['value']:>9.1f} {row['unit']}  target {row['target']}")
