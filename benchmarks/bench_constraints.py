@@ -19,6 +19,7 @@ import numpy as np
 
 from autorig.graph import Graph
 from autorig.graph.data import MeshData, NurbsCurveData, NurbsSurfaceData
+from caches import clear_process_caches
 
 FRAMES = 10_000
 
@@ -221,7 +222,8 @@ CASES = [
 
 
 def _time(case, repeats=7) -> float:
-    """Best CPU time of the first evaluation of a freshly built graph (nothing cached).
+    """Best CPU time of the first evaluation of a freshly built graph (nothing cached: the
+    library's process-wide caches are emptied too, :func:`caches.clear_process_caches`).
 
     CPU time of this process (``time.process_time``), not wall time: the machine is shared
     and numpy runs these kernels on one thread, so CPU time is the stable figure. The
@@ -231,6 +233,7 @@ def _time(case, repeats=7) -> float:
     """
     best = float("inf")
     for _ in range(repeats):
+        clear_process_caches()
         g = Graph()
         plugs = case(g, _rng())
         plugs = [plugs] if isinstance(plugs, str) else plugs

@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import gc
 import os
-import sys
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
@@ -35,6 +34,7 @@ import numpy as np
 
 from autorig.graph import Graph
 from autorig.graph.data import MeshData
+from caches import clear_process_caches
 
 FRAMES = 10_000
 UNIT = "µs/1000 frames"
@@ -74,22 +74,12 @@ def _time(g, plugs, inputs, repeats=7) -> tuple[float, float]:
     return cpu * scale, wall * scale
 
 
-def _clear_process_caches() -> None:
-    """Empty every ``functools`` cache of the library's modules: the caches that outlive a graph
-    (e.g. a ribbon's shape and voxel grid, kept by surface content)."""
-    for name, module in list(sys.modules.items()):
-        if name == "autorig" or name.startswith("autorig."):
-            for obj in vars(module).values():
-                if callable(getattr(obj, "cache_clear", None)):
-                    obj.cache_clear()
-
-
 def _time_first(build, repeats=5) -> float:
     """CPU µs per 1000 frames of the first evaluation of a freshly built graph, process-wide
     caches emptied first (what one bake pays); best of ``repeats``."""
     best = np.inf
     for _ in range(repeats):
-        _clear_process_caches()
+        clear_process_caches()
         g, plugs, inputs = build()
         gc.collect()
         c0 = time.process_time()
