@@ -764,7 +764,7 @@ def test_cubic_hull_proof_of_a_short_chord_never_proves_a_crossing_away(closed):
     s = np.linspace(0.0, 1.0, 4001)[:, None] * x
     c = sum(b[m][:, None, :] * s ** m for m in (1, 2, 3))                      # (3, S, n), the chord itself
     d2 = np.einsum("ijk,ijk->jk", c, c)
-    proved = _short_before_cubic(b, E, 1.0, x, closed)
+    proved = _short_before_cubic(b[2], E, 1.0, x, closed)
     truth = (d2 < 1.0).all(axis=0) if closed else (d2[:-1] < 1.0).all(axis=0) | (d2[-1] > 1.0)
     assert not (proved & ~truth).any()
     assert proved.sum() > 0.3 * truth.sum()
@@ -932,3 +932,42 @@ def test_joints_stay_on_the_curve_where_it_only_grazes_the_bone_length():
             lambda x: np.linalg.norm(nurbs.curve_point(curve.cvs[frame], curve.knots, 5, np.array([x]))[0] - p),
             bounds=(u[max(k - 1, 0)], u[min(k + 1, len(u) - 1)]), method="bounded", options={"xatol": 1e-14}).fun
         assert dist < 1e-7, (j, dist)
+
+
+@pytest.mark.parametrize("axis", ["closestY", "positiveY", "negativeY"])
+def test_advanced_twist_up_axis_along_the_bone_aims_the_fallback_axis_at_the_up(axis):
+    """An up axis along a joint's rest bone axis cannot turn toward the up: the joint's
+    frame_from_axes fallback perpendicular (rest bones along local Y here: local -X) is aimed
+    at the up's part ⟂ the bone instead, with a plus sign for every up axis type (a closest
+    type's sign, from the transported frame's axis along the bone, would be rounding's). The
+    framed fast path flipped such joints by 180° on about half the frames against the
+    general path; both must now put the fallback axis on the up's side, on every frame."""
+    from autorig.math import frame_from_axes
+
+    rng = np.random.default_rng(12)
+    F, n = 40, 6
+    cvs = np.stack([np.zeros(6), np.linspace(0, 8, 6), np.zeros(6)], -1) + rng.normal(size=(F, 6, 3)) * 0.5
+    cvs[:, 0] = 0.0
+    up = rng.normal(size=(F, 3))
+    translates = [(0.0, 0.0, 0.0)] + [(0.0, 1.3, 0.0)] * (n - 1)           # every bone along local +Y
+
+    def setup(g):
+        g.set_attr("k.dTwistControlEnable", True)
+        g.set_attr("k.dWorldUpType", "vector")
+        g.set_attr("k.dWorldUpVector", up)
+        g.set_attr("k.dWorldUpAxis", axis)
+
+    fast, general = _fast_and_general(translates, cvs, setup)
+    fallback = frame_from_axes(np.array([0.0, 1.0, 0.0]), np.zeros(3))[:, 1]  # the local axis aimed at the up
+    g = Graph()
+    joints = _zero_bone_chain(g, translates)
+    g.set_attr("ik.inCurve", NurbsCurveData.uniform(cvs, 3))
+    for attr, value in (("dTwistControlEnable", True), ("dWorldUpType", "vector"), ("dWorldUpVector", up),
+                        ("dWorldUpAxis", axis)):
+        g.set_attr(f"ik.{attr}", value)
+    W = world(g, joints)[:, :-1, :3, :3]                                    # (F, bones, 3, 3)
+    bone = W[..., :, 1]                                                     # each joint's bone direction
+    up_perp = up[:, None, :] - np.einsum("fki,fi->fk", bone, up)[..., None] * bone
+    aimed = np.einsum("fkij,j->fki", W, fallback)
+    assert np.all(np.einsum("fki,fki->fk", aimed, up_perp) > 0.99 * np.linalg.norm(up_perp, axis=-1))
+    np.testing.assert_allclose(fast, general, atol=1e-7)     # degrees

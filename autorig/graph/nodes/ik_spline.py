@@ -32,8 +32,11 @@ The solve:
    ``dWorldUpAxis`` is turned toward the world up instead; for the Start/End types the up
    is interpolated *by angle about the bone* from the start up to the end up by the
    joint's normalized arc position (0 at the root, 1 at the end joint) [U: Maya's exact
-   interpolation is not documented]. Then ``roll + twist·fraction`` turns each joint about
-   its bone.
+   interpolation is not documented]. An up axis along a joint's rest bone axis cannot turn
+   toward the up: that joint's ``frame_from_axes`` fallback perpendicular to the bone is aimed
+   at the up in its place, with a plus sign for every ``dWorldUpAxis`` (a closest type's sign
+   would be decided by rounding there: the transported frame's up axis lies along the bone).
+   Then ``roll + twist·fraction`` turns each joint about its bone.
    A zero-length rest bone (a joint on its parent's position: its bone is zero in the solve
    too) has no direction of its own: its joint takes the previous bone's, its bone axis being
    the previous bone's direction in its rest frame, so the joint follows its parent's frame
@@ -646,13 +649,14 @@ class _SpanWalk:
         return out
 
 
-def _taylor(coef, t):
+def _taylor(coef, t, count=None):
     """Taylor coefficients ``[C, C', C''/2!, …, C⁽ᵖ⁾/p!]`` at ``t (n,)`` in ``t`` units, ``(3, n)``
-    each, of the polynomial ``Σ coef[j] tʲ`` (repeated synthetic division)."""
+    each, of the polynomial ``Σ coef[j] tʲ`` (repeated synthetic division); ``count``: only the
+    first ``count`` of them (each division round finishes one; ``1``: the point, by Horner)."""
     p = len(coef) - 1
     b = list(coef)
     tmp = np.empty_like(coef[0])
-    for k in range(p):
+    for k in range(p if count is None else min(count, p)):
         for j in range(p - 1, k - 1, -1):
             if k == 0:                             # fresh arrays: later rounds work in place
                 b[j] = np.multiply(b[j + 1], t)
@@ -780,16 +784,16 @@ def _short_before(E, L, x, closed: bool = False):
     return (top < L2) & (L2 > 0.0) if np.ndim(L2) or L2 <= 0.0 else top < L2
 
 
-def _short_before_cubic(b, E, L, x, closed: bool = False):
-    """:func:`_short_before` for the chord ``Σ_{m≥1} b_m δᵐ`` of a cubic from a joint
-    (``b`` its Taylor coefficients there, ``E`` the chord²'s), cheaper: the chord's Bézier
-    points on ``[0, x]`` are ``0``, ``b₁x/3``, ``(2b₁x + b₂x²)/3`` and ``c(x)``, and a ball
-    holding the first three strictly (the last, at a root, on its sphere) holds ``c`` on
-    ``[0, x)``: ``E₂x² < 9L²`` and ``4E₂x² + 2E₃x³ + |b₂|²x⁴ < 9L²`` (``closed``: and
-    ``|c(x)| < L``, on ``[0, x]``)."""
+def _short_before_cubic(b2, E, L, x, closed: bool = False):
+    """:func:`_short_before` for the chord ``Σ_{m≥1} b_m δᵐ`` of a cubic from a joint (``b_m``
+    its Taylor coefficients there, of which the test reads ``b2 = b₂ (3, n)``; ``E`` the
+    chord²'s), cheaper: the chord's Bézier points on ``[0, x]`` are ``0``, ``b₁x/3``,
+    ``(2b₁x + b₂x²)/3`` and ``c(x)``, and a ball holding the first three strictly (the last,
+    at a root, on its sphere) holds ``c`` on ``[0, x)``: ``E₂x² < 9L²`` and
+    ``4E₂x² + 2E₃x³ + |b₂|²x⁴ < 9L²`` (``closed``: and ``|c(x)| < L``, on ``[0, x]``)."""
     L9 = 9.0 * (L * L)
     x2 = x * x
-    v = np.einsum("ij,ij->j", b[2], b[2])
+    v = np.einsum("ij,ij->j", b2, b2)
     v *= x
     v += E[3]
     v += E[3]
@@ -811,13 +815,13 @@ _DONE_STEP = 1e-5
 def _newton_chord(E, L, tol_f, x, iterations: int, x_max=None, full_steps: int = 2):
     """Newton on ``|chord(x)| = L`` with ``|chord(x)|² = Σ E_n xⁿ`` (``E_n (n,)``, None for
     zero; ``L``, ``tol_f`` scalars or ``(n,)``), from ``x (n,)``: ``full_steps`` steps on every
-    frame, then only on the frames left. A frame is done one step after ``|chord − L| <=
-    tol_f`` with a step below ``_DONE_STEP`` (from there the step lands within ~tol_f²; where
-    the chord only grazes L, |chord − L| is small while the root is still a long step away,
-    and such a frame goes on stepping). ``x_max (n,)``: after the full steps,
-    frames still iterating past it with the chord there still short stop, not done (their
-    root lies past the span: the caller goes on in the next one). Returns ``(x, done (n,)
-    bool)``."""
+    frame (closeness is first read at the last of them), then only on the frames left. A frame
+    is done one step after ``|chord − L| <= tol_f`` with a step below ``_DONE_STEP`` (from
+    there the step lands within ~tol_f²; where the chord only grazes L, |chord − L| is small
+    while the root is still a long step away, and such a frame goes on stepping).
+    ``x_max (n,)``: after the full steps, frames still iterating past it with the chord there
+    still short stop, not done (their root lies past the span: the caller goes on in the next
+    one). Returns ``(x, done (n,) bool)``."""
     n = len(x)
     out = done = None
     idx = None                                       # frames still iterating (None: all)
@@ -825,11 +829,15 @@ def _newton_chord(E, L, tol_f, x, iterations: int, x_max=None, full_steps: int =
         v, d = _value_slope(E, x)
         sq = np.sqrt(v)
         f = sq - L
-        near = np.abs(f) <= tol_f
+        last_full = it + 1 >= full_steps             # before it every frame steps on anyway
+        if last_full:
+            near = np.abs(f) <= tol_f
         f *= sq
         f /= d
         f += f
         x = x - f                                    # f / f′ with f′ = Q′ / (2√Q)
+        if not last_full:
+            continue
         near &= np.abs(f) <= _DONE_STEP
         if near.all():
             if idx is None:
@@ -837,30 +845,29 @@ def _newton_chord(E, L, tol_f, x, iterations: int, x_max=None, full_steps: int =
             out[idx] = x
             done[idx] = True
             return out, done
-        if it + 1 >= full_steps:                     # go on with the frames left only
-            go_on = ~near
-            beyond = go_on & (x > x_max) if x_max is not None else None
-            if beyond is not None and beyond.any():
-                j = np.nonzero(beyond)[0]
-                Lj = _rows(L, j)
-                go_on[j[_value([None if e is None else e[j] for e in E], x_max[j]) < Lj * Lj]] = False
-            k = np.nonzero(go_on)[0]
-            if idx is None:
-                out, done = x, near.copy()
-                idx = k
-            else:                                    # the frames leaving: done, or stopped past x_max
-                fin = np.nonzero(~go_on)[0]
-                out[idx[fin]] = x[fin]
-                done[idx[fin]] = near[fin]
-                idx = idx[k]
-            x = x[k]
-            E = [None if e is None else e[k] for e in E]
-            L = _rows(L, k)
-            tol_f = _rows(tol_f, k)
-            if x_max is not None:
-                x_max = x_max[k]
-            if not len(k):
-                break
+        go_on = ~near                                # go on with the frames left only
+        beyond = go_on & (x > x_max) if x_max is not None else None
+        if beyond is not None and beyond.any():
+            j = np.nonzero(beyond)[0]
+            Lj = _rows(L, j)
+            go_on[j[_value([None if e is None else e[j] for e in E], x_max[j]) < Lj * Lj]] = False
+        k = np.nonzero(go_on)[0]
+        if idx is None:
+            out, done = x, near.copy()
+            idx = k
+        else:                                        # the frames leaving: done, or stopped past x_max
+            fin = np.nonzero(~go_on)[0]
+            out[idx[fin]] = x[fin]
+            done[idx[fin]] = near[fin]
+            idx = idx[k]
+        x = x[k]
+        E = [None if e is None else e[k] for e in E]
+        L = _rows(L, k)
+        tol_f = _rows(tol_f, k)
+        if x_max is not None:
+            x_max = x_max[k]
+        if not len(k):
+            break
     if idx is None:
         return x, np.zeros(n, dtype=bool)
     out[idx] = x
@@ -892,7 +899,7 @@ def _chord_chain(curve: PowerBasisCurve, u0, lengths, tol: float = 1e-9, iterati
     b = _taylor(walk.coef, walk.t)
     points = [b[0]]
     with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
-        for L in lengths:
+        for bone, L in enumerate(lengths):
             L = np.maximum(_f(L), 0.0)
             P = b[0]
             if L.ndim == 0 and L == 0.0:                 # a zero-length bone: the joint stays
@@ -906,7 +913,7 @@ def _chord_chain(curve: PowerBasisCurve, u0, lengths, tol: float = 1e-9, iterati
                                          np.take(P, wrong, axis=1).T, _rows(L, wrong),
                                          component_grid(sub, _GENERAL_SAMPLES))
                 walk.place(wrong, fu)
-            b = _taylor(walk.coef, walk.t)
+            b = _taylor(walk.coef, walk.t, 1 if bone == len(lengths) - 1 else None)   # last: the point alone
             points.append(b[0])
     return points
 
@@ -922,29 +929,30 @@ def _advance(walk: _SpanWalk, b, L, tol, iterations):
     if beyond.any():
         x_end[beyond] = np.inf
     cubic = len(b) == 4
+    b2 = b[2] if cubic else None                    # what the cubic's proofs read
     # frames whose series root lies past the span's end with the chord proven short up to
     # it go on in the next span at once, from that root (the in-span solve would only find
     # the continuation's root there): worth splitting the frames when they are many
     ahead = np.nonzero(d0 > x_end)[0]
     onward = ahead[:0]
     if 4 * len(ahead) >= len(d0):
-        onward = ahead[_short_to(b, [None if e is None else e[ahead] for e in E], _rows(L, ahead), x_end[ahead],
+        onward = ahead[_short_to(b2, [None if e is None else e[ahead] for e in E], _rows(L, ahead), x_end[ahead],
                                  ahead, cubic)]
     if len(onward):
         keep = np.ones(len(d0), dtype=bool)
         keep[onward] = False
         stay = np.nonzero(keep)[0]
         Es = [None if e is None else e[stay] for e in E]
-        Ls, xs_end, b2 = _rows(L, stay), x_end[stay], np.take(b[2], stay, axis=1) if cubic else None
+        Ls, xs_end, b2 = _rows(L, stay), x_end[stay], np.take(b2, stay, axis=1) if cubic else None
         x, done = _newton_chord(Es, Ls, _chord_tol(Ls, tol), d0[stay], iterations, xs_end)
         walk.t[stay] += x                           # the frames not ok are placed below
     else:
-        stay, Es, Ls, xs_end, b2 = None, E, L, x_end, b[2] if cubic else None
+        stay, Es, Ls, xs_end = None, E, L, x_end
         x, done = _newton_chord(E, L, _chord_tol(L, tol), d0, iterations, x_end)
         walk.t += x                                 # the frames not ok are placed below
     past = x > xs_end
     found = done & ~past & ((x > 0.0) | (Ls <= 0.0))
-    first = _short_before_cubic([None, None, b2], Es, Ls, x) if cubic else _short_before(Es, Ls, x)
+    first = _short_before_cubic(b2, Es, Ls, x) if cubic else _short_before(Es, Ls, x)
     ok = found & first                                # and no crossing before it: the first one
     failed, cross = [], [(onward, d0[onward] - x_end[onward])]
     if not ok.all():
@@ -952,7 +960,7 @@ def _advance(walk: _SpanWalk, b, L, tol, iterations):
         # root found in the span that is not proven the first, or one found past the end with
         # the chord reaching the length within the span: left for the general solve)
         k = np.nonzero(~ok)[0]
-        short = ~found[k] & _short_to([None, None, b2], [None if e is None else e[k] for e in Es], _rows(Ls, k),
+        short = ~found[k] & _short_to(b2, [None if e is None else e[k] for e in Es], _rows(Ls, k),
                                       xs_end[k], k, cubic)
         idx = k if stay is None else stay[k]
         failed.append(idx[~short])
@@ -964,12 +972,13 @@ def _advance(walk: _SpanWalk, b, L, tol, iterations):
     return np.concatenate(failed) if failed else np.zeros(0, dtype=np.intp)
 
 
-def _short_to(b, E, L, x, idx, cubic: bool):
-    """Whether the chord from a joint (Taylor coefficients ``b`` there, of all frames) stays
-    below ``L`` on all of ``[0, x]`` (closed), for frames ``idx`` (``E``, ``L``, ``x`` already
-    theirs): :func:`_short_before_cubic` on a cubic, else :func:`_short_before`."""
+def _short_to(b2, E, L, x, idx, cubic: bool):
+    """Whether the chord from a joint stays below ``L`` on all of ``[0, x]`` (closed), for
+    frames ``idx`` (``E``, ``L``, ``x`` already theirs; ``b2 (3, n)``: the Taylor coefficient
+    ``b₂`` at the joints ``idx`` indexes, read on a cubic): :func:`_short_before_cubic` on a
+    cubic, else :func:`_short_before`."""
     if cubic:
-        return _short_before_cubic([None, None, np.take(b[2], idx, axis=1)], E, L, x, True)
+        return _short_before_cubic(np.take(b2, idx, axis=1), E, L, x, True)
     return _short_before(E, L, x, closed=True)
 
 
@@ -1348,16 +1357,17 @@ def _advanced_frames(inp, transported, dirs, pts, fraction, pim, ref, right=None
             up = tuple(ca * su[i] + sa * ds[i] for i in range(3))
             up_ok = (up[0] != 0.0) | (up[1] != 0.0) | (up[2] != 0.0)
         cur = None                                   # the transported frame's entries, on demand
-        if sign == 0.0:                              # closest: the sign that turns least from the transported frame
+        # closest: the sign that turns least from the transported frame (none for an up axis
+        # along the bone: its fallback axis is aimed at the up unsigned, as in the general path)
+        closest = sign == 0.0 and not ref.up_along_bone(k, axis_index)
+        if closest:
             cur = _qentry(transported()[k])
             sgn = np.where(components_dot((cur(0, axis_index), cur(1, axis_index), cur(2, axis_index)), up) < 0.0, -1.0, 1.0)
-        else:
-            sgn = sign
         # world frame [d, up, d × up]: up already is a unit vector ⟂ d where up_ok (both
         # branches above build it so); elsewhere the transported frame is kept below
         # O = W @ localᵀ (@ right), K constant; W's columns are d, ±up, ±d × up
         K = ref.up_frame_times(k, axis_index, sign, None if right is None else right[k])
-        new = _times_const(_world_frame(d, up, sgn if sign == 0.0 else None), K)
+        new = _times_const(_world_frame(d, up, sgn if closest else None), K)
         if not np.all(up_ok):
             cur = cur or _qentry(transported()[k])
             keep = [[cur(r, c) for c in range(3)] for r in range(3)]
@@ -1520,19 +1530,29 @@ class _SplineReference:
         """Joint ``k``'s constant local frame for advanced twist ``(3, 3)``: ``[bone axis, up
         axis ⟂ it, their cross]`` (the up axis ``axis_index`` with ``sign``, +1 for "closest";
         a bone along the up axis takes frame_from_axes' fallback). Cached per chain."""
+        return self._local_up(k, axis_index, sign)[0]
+
+    def up_along_bone(self, k: int, axis_index: int) -> bool:
+        """Whether joint ``k``'s up axis ``axis_index`` lies along its bone axis (its part ⟂ the
+        bone within 1e-9): the fallback axis is aimed at the up instead, unsigned (module doc)."""
+        return self._local_up(k, axis_index, 1.0)[1]
+
+    def _local_up(self, k: int, axis_index: int, sign: float):
+        """:meth:`local_up_frame` and :meth:`up_along_bone`, cached per chain."""
         key = (k, axis_index, sign)
-        frame = self._up_frames.get(key)
-        if frame is None:
+        entry = self._up_frames.get(key)
+        if entry is None:
             lb = self.local_bones[k]
             ax = np.zeros(3)
             ax[axis_index] = 1.0 if sign == 0.0 else sign
             ax_l = ax - np.dot(ax, lb) * lb
-            if np.linalg.norm(ax_l) > 1e-9:
+            along = not (np.linalg.norm(ax_l) > 1e-9)
+            if not along:
                 ax_l = ax_l / np.linalg.norm(ax_l)
             else:
                 ax_l = frame_from_axes(lb, np.zeros(3))[:, 1]
-            frame = self._up_frames[key] = frame_from_axes(lb, ax_l)
-        return frame
+            entry = self._up_frames[key] = (frame_from_axes(lb, ax_l), along)
+        return entry
 
 
 def _local_sandwich(ref: _SplineReference, k: int, t_prev, t_k):
@@ -1829,7 +1849,7 @@ def _advanced_twist(inp, ori, dirs, positions, fraction, pim, local_bones, has_a
             sgn = sign
         ax_local = ax * sgn
         ax_local = ax_local - dot(ax_local, local_bone)[..., None] * local_bone
-        ax_ok = norm(ax_local)[..., None] > 1e-9
+        ax_ok = norm(ax_local)[..., None] > 1e-9      # else along the bone: the fallback, unsigned
         ax_local = np.where(ax_ok, normalize(ax_local), frame_from_axes(local_bone, np.zeros(3))[..., :, 1])
         d = dirs[..., k, :]
         world_frame = frame_from_axes(d, u_up)               # [d, up⟂, d × up⟂]
