@@ -489,13 +489,14 @@ class MeshData:
 
     @cached_property
     def _tree(self):
-        """k-d tree of triangle centroids and the largest centroid-to-corner radius (constant meshes)."""
+        """k-d tree of triangle centroids, each triangle's centroid-to-corner radius (T,) and
+        the largest one (constant meshes)."""
         from scipy.spatial import cKDTree
 
         tri = self.vertices[self.faces]                                  # (T, 3, 3)
         centroids = tri.mean(axis=1)
-        radius = float(np.linalg.norm(tri - centroids[:, None], axis=-1).max())
-        return cKDTree(centroids), radius
+        radii = np.linalg.norm(tri - centroids[:, None], axis=-1).max(axis=1)
+        return cKDTree(centroids), float(radii.max()), radii
 
     @cached_property
     def _triangles(self) -> np.ndarray:
@@ -586,27 +587,51 @@ class MeshData:
         return face
 
     def _closest_kdtree(self, q: np.ndarray) -> np.ndarray:
-        """Closest face (n,) by a k-d tree search: the k nearest triangle centroids give an
-        upper bound ``d`` on the distance, and k grows until the k-th centroid is farther
-        than ``d`` plus the largest triangle radius, so no other triangle can be closer."""
-        tree, radius = self._tree
+        """Closest face (n,) by a k-d tree search: of the k nearest triangle centroids, the
+        triangles that can be closest are measured (:meth:`_centroid_search`), giving the
+        distance ``d``, and k doubles until the k-th centroid is farther than ``d`` plus the
+        largest triangle radius, so no other triangle can be closer."""
+        _, radius, _ = self._tree
         n_tri = len(self.faces)
         face = np.zeros(len(q), dtype=np.int64)
         todo = np.arange(len(q))
-        k = min(8, n_tri)
+        k = min(16, n_tri)          # enough for most points up to about an edge from the surface
         while len(todo):
             if 4 * k >= n_tri:      # nearly everything is a candidate: test all triangles
                 face[todo] = nearest_triangle(self._triangles, q[todo])[0]
                 break
-            dist, idx = tree.query(q[todo], k=k)
-            dist, idx = dist.reshape(len(todo), -1), idx.reshape(len(todo), -1)
-            f, d2 = nearest_triangle(self._triangles, q[todo], np.sort(idx, axis=1))
-            face[todo] = f
+            dist, idx, d2 = self._centroid_search(q[todo], k)
+            low = d2.min(axis=1)
+            face[todo] = np.where(d2 == low[:, None], idx, n_tri).min(axis=1)   # lowest index among equals
             # Triangles beyond the k-th centroid are at least dist_k - radius away.
-            done = dist[:, -1] - radius >= np.sqrt(d2)
+            done = dist[:, -1] - radius >= np.sqrt(low)
             todo = todo[~done]
-            k = min(4 * k, n_tri)
+            k = min(2 * k, n_tri)
         return face
+
+    def _centroid_search(self, points: np.ndarray, k: int, margin: float = 0.0):
+        """The k triangle centroids nearest to each of ``points`` (m, 3): their distances
+        ``dist`` (m, k) (ascending), triangles ``idx`` (m, k), and the squared distances ``d2``
+        (m, k) from the points to those triangles.
+
+        A triangle whose centroid is s from p is at least s − r from it (r its centroid-to-corner
+        radius): one whose bound exceeds the distance to the first triangle by more than
+        ``margin`` is not measured (``inf`` in ``d2``), as it is farther than the nearest of
+        them plus ``margin``."""
+        tree, radius, radii = self._tree
+        dist, idx = tree.query(points, k=k)
+        dist, idx = dist.reshape(len(points), -1), idx.reshape(len(points), -1)
+        pc = [np.ascontiguousarray(points[:, i]) for i in range(3)]
+        first = triangle_distance2(self._triangles, idx[:, 0], pc)
+        lower = dist - radii[idx]
+        lower -= 1e-9 * (dist + radius) + margin                         # rounding of the bound
+        measure = lower <= np.sqrt(first)[:, None]
+        measure[:, 0] = False
+        rows, cols = np.nonzero(measure)
+        d2 = np.full(idx.shape, np.inf)
+        d2[:, 0] = first
+        d2[rows, cols] = triangle_distance2(self._triangles, idx[rows, cols], [c[rows] for c in pc])
+        return dist, idx, d2
 
     def _closest_animated(self, q: np.ndarray):
         """q (F, …, 3) against per-frame vertices (F, V, 3): brute force over all triangles,
@@ -838,7 +863,7 @@ class _ClosestTriangleGrid:
     def _build(self, cells: np.ndarray) -> None:
         """Candidates of ``cells`` (n,) linear cell ids (a k-d tree search over centroids)."""
         mesh = self.mesh
-        tree, radius = mesh._tree
+        _, radius, _ = mesh._tree
         n_tri = len(mesh.faces)
         ijk = np.stack(np.unravel_index(cells, tuple(self.dims)), axis=-1)
         centers = self.origin + (ijk + 0.5) * self.cell
@@ -848,11 +873,9 @@ class _ClosestTriangleGrid:
         k = min(16, k_max)
         found_cells, found_faces, found_reach = [], [], []
         while len(todo):
-            dist, idx = tree.query(centers[todo], k=k)
-            dist, idx = dist.reshape(len(todo), -1), idx.reshape(len(todo), -1)
-            c = centers[todo]
-            d2 = triangle_distance2(mesh._triangles, idx.ravel(), [np.repeat(c[:, i], k) for i in range(3)])
-            d = np.sqrt(d2).reshape(idx.shape)
+            # Triangles farther than the first one plus 2h cannot be candidates: not measured (inf).
+            dist, idx, d2 = mesh._centroid_search(centers[todo], k, 2 * self.half_diagonal + slack)
+            d = np.sqrt(d2)
             bound = d.min(axis=1) + 2 * self.half_diagonal + slack      # D + 2h
             # Triangles past the k-th centroid are at least dist_k - radius from the center.
             complete = (k >= n_tri) | (dist[:, -1] - radius > bound + slack)

@@ -52,6 +52,7 @@ _EPS = 1e-300
 _GRID_QUERIES = 2048        # the batch size that builds a surface's voxel grid (see _RuledShape.voxels)
 _CANDIDATES = 4            # a voxel with more candidate intervals is left to the cell search (see _Voxels._candidates)
 _ONE_HOT_COLUMNS = 32       # evaluation as one product up to this many span coefficients (see RuledClosest.evaluate)
+_BLOCK = 1 << 15            # entries of a (queries, cells) block that stays in cache (see RuledClosest._mid_distance)
 
 
 def ruled_direction(cvs_shape, degree_u: int, degree_v: int, weights, periodic_u: bool,
@@ -178,8 +179,9 @@ class _Voxels:
 
     ``lo``/``hi`` (V,) the runs' v-intervals (NaN where the voxel is not settled); Newton's
     start ``start + slope·q`` (V,), (V, 3): the first-order model of the closest v about the
-    centre (see :meth:`_first_order`). (Views of ``runs`` (V+1, 6), whose last row is the
-    outside's: NaN.)"""
+    centre (see :meth:`_first_order`). (Views of ``runs`` (V+1, 8), whose last row is the
+    outside's: NaN; its last two columns are the runs' first and last spans, as
+    :meth:`_RuledShape.interval_spans` gives them, 0 where not settled.)"""
 
     def __init__(self, shape: "_RuledShape", budget: int = 8192, times: int = 4):
         lo, hi, scale = shape.lo, shape.hi, shape.scale
@@ -197,34 +199,49 @@ class _Voxels:
         everyone = np.arange(len(m))
         low = search._mid_distance(everyone, cells)                                      # (V, C) d_c >= low
         upper = low.min(axis=1) + search.pad + half
-        near = low - half - cells.rho < upper[:, None]
+        gap = low - half
+        gap -= cells.rho
+        near = gap < upper[:, None]
+        del gap
         c = low.shape[1]
         first = np.argmax(near, axis=1)
         last = c - 1 - np.argmax(near[:, ::-1], axis=1)
-        bound = low + half                                                               # |q − mid| <= bound + pad
-        convex = bound * (1.0 + 1e-12) + search.pad + cells.rho < cells.reach            # by the reach
         settled = cells.piece[first] == cells.piece[last]
-        # The rest of each run's cells get the curvature floor, from the run's ends inwards (the
-        # farthest cells fail first), only while the voxel is still settled.
+        # The run's cells convex by the reach pass; the rest get the curvature floor, from the
+        # run's ends inwards (the farthest cells fail first), only while the voxel is still settled.
         for j in range(int((last - first).max(initial=-1)) // 2 + 1):
             for end in (first + j, last - j):
                 k = np.flatnonzero(settled & (first + j <= last - j))
                 kc = end[k]
-                check = ~convex[k, kc]
-                k, kc = k[check], kc[check]
-                if len(k):
-                    floor = search._curvature_floor(cells, k, kc, bound[k, kc])
-                    settled[k[~(floor - cells.m_vv[kc] * half * (1.0 + 1e-9) > 0.0)]] = False
+                settled[k[~self._convex(search, cells, k, kc, low[k, kc] + half, half)]] = False
         # one row per voxel, [lo, hi, start, slope], and a last one (NaN: not settled) that the
         # index −1 of a query outside the grid picks
-        self.runs = np.full((len(m) + 1, 6), np.nan)
+        self.runs = np.full((len(m) + 1, 8), np.nan)
         self.lo, self.hi, self.start, self.slope = (self.runs[:-1, 0], self.runs[:-1, 1], self.runs[:-1, 2],
-                                                    self.runs[:-1, 3:])
+                                                    self.runs[:-1, 3:6])
         self.lo[settled], self.hi[settled] = cells.breaks[first[settled]], cells.breaks[last[settled] + 1]
+        self.runs[:, 6:] = 0.0
+        self.runs[:-1, 6][settled], self.runs[:-1, 7][settled] = shape.interval_spans(self.lo[settled],
+                                                                                        self.hi[settled])
         k = np.flatnonzero(settled)
         self.start[k], self.slope[k] = self._first_order(search, k, cells.mids[np.argmin(low[k], axis=1)],
                                                          self.lo[k], self.hi[k])
-        self._candidates(search, cells, near, bound, half, convex, settled)
+        self._candidates(search, cells, near, low, half, settled)
+
+    @staticmethod
+    def _convex(search: "RuledClosest", cells: _Cells, voxels, c, bound, half):
+        """(P,) bool: F is convex on cells ``c`` (P,) for every query in voxels ``voxels`` (P,)
+        (their centres are ``search``'s queries; ``half`` their half diagonal), ``bound`` (P,)
+        bounding the queries' distances to the cells' mid segments (+ pad): the residual bound
+        ``bound + pad + ρ`` stays below the cell's reach (:meth:`_Cells._convex_reach`), or else
+        the curvature floor at the centre, less what moving the query by ``half`` takes off its
+        κ (M_vv·half), is positive."""
+        convex = bound * (1.0 + 1e-12) + search.pad + cells.rho[c] < cells.reach[c]
+        need = np.flatnonzero(~convex)
+        if len(need):
+            floor = search._curvature_floor(cells, voxels[need], c[need], bound[need])
+            convex[need] = floor - cells.m_vv[c[need]] * half * (1.0 + 1e-9) > 0.0
+        return convex
 
     @staticmethod
     def _first_order(search: "RuledClosest", k, v0, lo, hi):
@@ -243,30 +260,29 @@ class _Voxels:
         slope[:, ~free] = 0.0
         return v - np.einsum("dk,kd->k", slope, search.q[k]), slope.T
 
-    def _candidates(self, search: "RuledClosest", cells: _Cells, near, bound, half, convex, settled):
-        """The voxels that one run does not settle, but whose near cells (``near`` (V, C)) are
-        each convex for every query in the voxel (as for a run) or monotone: F'/2 = S_v·(S − q)
-        keeps one sign over the cell for all t and all those queries (a Bernstein bound at the
-        centre, widened by |S_v|·(ρ + δ), see :meth:`RuledClosest._slope_range`). The global
+    def _candidates(self, search: "RuledClosest", cells: _Cells, near, low, half, settled):
+        """The voxels that one run does not settle, but whose near cells (``near`` (V, C); ``low``
+        (V, C) the mid distances' lower bounds) are each convex for every query in the voxel (as
+        for a run) or monotone: F'/2 = S_v·(S − q) keeps one sign over the cell for all t and all
+        those queries (a Bernstein bound at the centre, widened by |S_v|·(ρ + δ), see
+        :meth:`RuledClosest._slope_ranges`). The global
         minimum then lies on a maximal run of convex near cells in one C¹ piece (F's minimum
         over its closed interval) or at a break where a near cell where F rises starts a
         stretch of near cells (after none, or after one where F falls), or ends one after a cell
         where F falls: those intervals (a point: lo = hi) are the voxel's candidates (at most
         ``_CANDIDATES``), each solved by Newton kept inside it, the nearest kept.
 
-        Sets ``candidates`` (K, 6) [lo, hi, start, slope] grouped by voxel, and
-        ``candidate_first``/``candidate_count`` (V+1,) (the last entry the outside's: none)."""
+        Sets ``candidates`` (K, 8) [lo, hi, start, slope, first span, last span] grouped by
+        voxel, and ``candidate_first``/``candidate_count`` (V+1,) (the last entry the outside's: none)."""
         n_vox = len(settled)
         u = np.flatnonzero(~settled)
         g_lo, g_hi = search._slope_ranges(cells, u, half)                      # (U, C)
         is_near = near[u]
         rises = is_near & (g_lo > 0.0)
         falls = is_near & (g_hi < 0.0) & ~rises
-        conv = is_near & ~rises & ~falls & convex[u]
-        k, c = np.nonzero(is_near & ~rises & ~falls & ~conv)                    # the curvature floor's
-        if len(k):
-            floor = search._curvature_floor(cells, u[k], c, bound[u[k], c])
-            conv[k, c] = floor - cells.m_vv[c] * half * (1.0 + 1e-9) > 0.0
+        k, c = np.nonzero(is_near & ~rises & ~falls)                          # the others: convex?
+        conv = np.zeros_like(is_near)
+        conv[k, c] = self._convex(search, cells, u[k], c, low[u[k], c] + half, half)
         kind = np.zeros(is_near.shape, dtype=np.int8)                 # 0 far, 1 convex, 2 rises, 3 falls, 4 unknown
         kind[is_near] = 4
         kind[conv], kind[rises], kind[falls] = 1, 2, 3
@@ -303,10 +319,11 @@ class _Voxels:
         which, lo, hi = which[order], lo[order], hi[order]
         self.candidate_count = np.where(count <= _CANDIDATES, count, 0)
         self.candidate_first = np.concatenate([[0], np.cumsum(self.candidate_count)[:-1]])
-        self.candidates = np.zeros((len(which), 6))
+        self.candidates = np.zeros((len(which), 8))
         self.candidates[:, 0], self.candidates[:, 1], self.candidates[:, 2] = lo, hi, lo
+        self.candidates[:, 6], self.candidates[:, 7] = search.shape.interval_spans(lo, hi)
         interval = np.flatnonzero(hi > lo)
-        self.candidates[interval, 2], self.candidates[interval, 3:] = self._first_order(
+        self.candidates[interval, 2], self.candidates[interval, 3:6] = self._first_order(
             search, which[interval], 0.5 * (lo[interval] + hi[interval]), lo[interval], hi[interval])
 
     def locate(self, q):
@@ -369,6 +386,12 @@ class _RuledShape:
         d2 = np.zeros_like(val)
         d2[..., :p] = d1[..., 1:] * k * inv_h
         return np.concatenate([val[:3], d1[:3], d2[:3], val[3:], d1[3:], d2[3:]]).reshape(18, -1)
+
+    def interval_spans(self, lo, hi):
+        """(first, last) (n,) int each: the spans of intervals [lo, hi] (n,) each, from the inside
+        at their ends (an end on a break belongs to the span inside the interval)."""
+        return tuple(np.clip(np.searchsorted(self.span_breaks, x, side=side) - 1, 0, self.n_span - 1)
+                     for x, side in ((lo, "right"), (hi, "left")))
 
     def finer(self, times: int) -> _Cells | None:
         """The cells ``times`` finer than :attr:`cells` (None for a polyline: it has no finer)."""
@@ -500,7 +523,7 @@ class RuledClosest:
         a, a1, a2, d, d1, d2 = self.evaluate(v, at, spans)
         out = np.empty((self._ROWS, len(v)))
         out[self._V] = v
-        w = (self.qt[:, rows] if qt is None else qt) - a
+        w = (np.take(self.qt, rows, axis=1) if qt is None else qt) - a
         dd = components_dot(d, d)
         live = dd > 1e-300
         dd_safe = np.where(live, dd, 1.0)
@@ -544,7 +567,7 @@ class RuledClosest:
         converged = s[F] <= self.on_surface2
         active = np.flatnonzero(~converged)
         if len(active) < len(rows):
-            s = s[:, active]
+            s = np.take(s, active, axis=1)
         for _ in range(self.iterations):
             if not len(active):
                 break
@@ -554,7 +577,7 @@ class RuledClosest:
             small = curved & (np.abs(step) <= taylor)
             if np.any(small):
                 k = np.flatnonzero(small)
-                sk = s if len(k) == len(active) else s[:, k]
+                sk = s if len(k) == len(active) else np.take(s, k, axis=1)
                 dv = clip(sk[V] - step[k], active[k]) - sk[V]
                 dt = np.clip(sk[T] - sk[B] * dv / sk[DD], 0.0, 1.0) - sk[T]
                 d, d1, sv, svv = sk[D], sk[D1], sk[SV], sk[SVV]
@@ -575,7 +598,7 @@ class RuledClosest:
                     active = active[:0]
                     break
                 keep = np.flatnonzero(~small)
-                active, s, step = active[keep], s[:, keep], step[keep]
+                active, s, step = active[keep], np.take(s, keep, axis=1), step[keep]
             # line search: the full step, halved where it does not lower F
             trying = np.arange(len(active))
             new = None
@@ -599,15 +622,15 @@ class RuledClosest:
                 out[:, active[done]] = new[:, done]
                 converged[active[done]] = True
                 keep = np.flatnonzero(~done)
-                active, s = active[keep], new[:, keep]
+                active, s = active[keep], np.take(new, keep, axis=1)
             else:
                 s = new
         if len(active):
             out[:, active] = s
-        pos = out[R] + self.qt[:, rows]
+        pos = out[R] + np.take(self.qt, rows, axis=1)
         return out[T], out[V], pos.T, out[F], converged, out[D].T, out[SV].T
 
-    def settle(self, rows, v0, lo, hi):
+    def settle(self, rows, v0, lo, hi, spans=None):
         """Newton for queries ``rows`` whose F is convex on their intervals [lo, hi] (n,) each,
         which hold their global minima (a settled voxel's run): from v0 (n,), every step kept
         inside the bracket [lo, hi] that F' narrows (a step that leaves it goes to the bracket's
@@ -615,7 +638,9 @@ class RuledClosest:
         1e-6 of the domain (1e-7 within 1e-5 of the coordinate scale from the surface) is taken on
         the second-order Taylor expansion as in :meth:`newton`. Until half the rows are done
         the done ones wait where they are (evaluated again: cheaper than copying the others
-        out). Returns as :meth:`newton` (``converged`` False where 30 steps did not do)."""
+        out). ``spans``: [lo, hi]'s first and last spans if at hand (see
+        :meth:`_RuledShape.interval_spans`). Returns as :meth:`newton` (``converged`` False
+        where 30 steps did not do)."""
         span = self.vhi - self.vlo
         # (next to the surface the Taylor step's t, linear in dv, errs by ~dv² relative to a
         # distance near 0: there only steps below 1e-7 of the domain)
@@ -625,12 +650,12 @@ class RuledClosest:
         out = None                                  # (t, v, F, r, D, S_v) of every row, once some settle
         converged = np.zeros(n, dtype=bool)
         active = np.arange(n)
-        q_all = qt = self.qt[:, rows]
+        q_all = qt = np.take(self.qt, rows, axis=1)
         lo, hi = np.array(lo, dtype=np.float64), np.array(hi, dtype=np.float64)
         v = np.clip(v0, lo, hi)
         # the spans of [lo, hi]: at its ends F' is the one-sided derivative from inside
-        spans = tuple(np.clip(np.searchsorted(self.span_breaks, x, side=side) - 1, 0, self.n_span - 1)
-                      for x, side in ((lo, "right"), (hi, "left")))
+        if spans is None:
+            spans = self.shape.interval_spans(lo, hi)
         spans_all = spans
         lo_seen = np.zeros(n, dtype=bool)            # whether lo / hi are points F' was seen at
         hi_seen = np.zeros(n, dtype=bool)
@@ -671,14 +696,17 @@ class RuledClosest:
                     out = [np.empty(n), np.empty(n), np.empty(n), np.empty((3, n)), np.empty((3, n)),
                            np.empty((3, n))]
                 k = slice(None) if every else np.flatnonzero(small)
-                self._scatter(out, active[k], self._taylor(s if every else s[:, k], dv[k]))
-            converged[active[small]] = True
+                self._scatter(out, active[k], self._taylor(s if every else np.take(s, k, axis=1), dv[k]))
+            if len(active) == n:
+                converged |= small
+            else:
+                converged[active[small]] = True
             if every:
                 active = active[:0]
                 break
             keep = np.flatnonzero(~small)
             active, v, lo, hi, lo_seen, hi_seen, qt = (
-                active[keep], cand[keep], lo[keep], hi[keep], lo_seen[keep], hi_seen[keep], qt[:, keep])
+                active[keep], cand[keep], lo[keep], hi[keep], lo_seen[keep], hi_seen[keep], np.take(qt, keep, axis=1))
             spans = (spans[0][keep], spans[1][keep])
         if len(active):                          # (not converged: the last point as it is)
             last = self._taylor(self._state(None, v, qt=qt, spans=spans), np.zeros(len(active)))
@@ -688,8 +716,8 @@ class RuledClosest:
                 self._scatter(out, active, last)
         # a result on a C⁰ break where its interval ends: the partials of the span after it, as
         # everywhere else (the bracket wanted the one-sided derivative from inside)
-        span = np.searchsorted(self.span_breaks, out[1], side="right") - 1
-        moved = np.flatnonzero((span > spans_all[1]) & (span < self.n_span))
+        # (v's span is past the interval's last one: v at or after that span's end, before the domain's)
+        moved = np.flatnonzero((out[1] >= self.span_breaks[spans_all[1] + 1]) & (out[1] < self.span_breaks[-1]))
         if len(moved):
             self._scatter(out, moved, self._taylor(self._state(rows[moved], out[1][moved]), np.zeros(len(moved))))
         t, v, f, res, d, sv = out
@@ -721,7 +749,8 @@ class RuledClosest:
     def _mid_distance(self, rows, level=None):
         """(n, C) lower bounds on the distance from queries ``rows`` to the mid segment of each
         cell of ``level`` (default: the coarse cells), roundoff allowed for. Cached for all rows
-        on the coarse cells (the start and the certificate both ask)."""
+        on the coarse cells (the start and the certificate both ask). (In blocks of rows whose
+        (rows, C) temporaries stay in cache.)"""
         everyone = level is None and len(rows) == len(self.q)
         if everyone and self._mids is not None:
             return self._mids
@@ -729,23 +758,28 @@ class RuledClosest:
         q = self.q[rows]
         am, bm = level.a_mid, level.b_mid                                      # (C, 3)
         dm = bm - am
-        qq, aa = np.einsum("nd,nd->n", q, q), np.einsum("cd,cd->c", am, am)
-        wd = q @ dm.T
-        wd -= np.einsum("cd,cd->c", am, dm)                                    # (q − A)·D, (n, C)
-        d2 = q @ am.T                                                          # |q − A|² (below)
-        d2 *= -2.0
-        d2 += qq[:, None]
-        d2 += aa
-        dd = np.einsum("cd,cd->c", dm, dm)
-        t = wd / np.maximum(dd, 1e-300)
-        np.clip(t, 0.0, 1.0, out=t)
-        # |w − tD|² = |w|² − t(2 w·D − t|D|²), less the cancellation's roundoff (all in place)
-        wd *= 2.0
-        np.subtract(wd, t * dd, out=wd)
-        wd *= t
-        d2 -= wd
-        d2 -= self.slack2
-        out = np.sqrt(np.maximum(d2, 0.0, out=d2), out=d2)
+        aa, adm, dd = (np.einsum("cd,cd->c", x, y) for x, y in ((am, am), (am, dm), (dm, dm)))
+        dd_safe = np.maximum(dd, 1e-300)
+        out = np.empty((len(q), len(am)))
+        block = max(1, _BLOCK // max(len(am), 1))
+        for first in range(0, len(q), block):
+            qb = q[first:first + block]
+            wd = qb @ dm.T
+            wd -= adm                                                          # (q − A)·D, (b, C)
+            d2 = out[first:first + block]
+            np.matmul(qb, am.T, out=d2)                                        # |q − A|² (below)
+            d2 *= -2.0
+            d2 += np.einsum("nd,nd->n", qb, qb)[:, None]
+            d2 += aa
+            t = wd / dd_safe
+            np.clip(t, 0.0, 1.0, out=t)
+            # |w − tD|² = |w|² − t(2 w·D − t|D|²), less the cancellation's roundoff (all in place)
+            wd *= 2.0
+            np.subtract(wd, t * dd, out=wd)
+            wd *= t
+            d2 -= wd
+            d2 -= self.slack2
+            np.sqrt(np.maximum(d2, 0.0, out=d2), out=d2)
         if everyone:
             self._mids = out
         return out
@@ -782,8 +816,9 @@ class RuledClosest:
         the mid segment) is a Bernstein polynomial in (t, v) whose coefficients (over the S_v net
         i) are A'_i·(A_mid − m), B'_i·(B_mid − m) and [A'_i·(B_mid − m) + B'_i·(A_mid − m)]/2 (affine
         in m: one product per cell); the rest is within |S_v|·(ρ + half) (|S − M(t)| <= ρ), the
-        roundoff (~1e-16·|S_v|·|m|) within |S_v|·pad."""
-        qt = self.qt[:, rows]
+        roundoff (~1e-16·|S_v|·|m|) within |S_v|·pad. (A loop over cells: one product over all
+        cells at once measured slower, memory-bound.)"""
+        qt = np.take(self.qt, rows, axis=1)
         a1, b1, am, bm = level.a1, level.b1, level.a_mid[:, None, :], level.b_mid[:, None, :]
         const = np.concatenate([np.sum(a1 * am, -1), np.sum(b1 * bm, -1),
                                 0.5 * (np.sum(a1 * bm, -1) + np.sum(b1 * am, -1))], axis=1)    # (C, 3p)
@@ -839,47 +874,55 @@ class RuledClosest:
         """The global minimum for queries ``rows``: (t, v, pos, F, certified, S_t, S_v) as
         :meth:`newton`. A query in a settled voxel (:class:`_Voxels`) gets Newton kept inside
         its voxel's run of cells, from the voxel's start; one in a voxel with candidates gets it
-        inside each candidate (the nearest kept); the others (and any that does not converge)
-        :meth:`cell_search_all`."""
+        inside each candidate (the nearest kept), in the same :meth:`settle`; the others (and any
+        that does not converge) :meth:`cell_search_all`."""
         vox = self.shape.voxels(len(rows))
         if vox is None:
             return self.cell_search_all(rows)
         q = self.q[rows]
         where = vox.locate(q)
-        run = vox.runs[where]                                                  # (n, 6), NaN: not settled
+        run = vox.runs[where]                                                  # (n, 8), NaN: not settled
         open_ = np.isnan(run[:, 0])
+        at = pair = np.empty(0, dtype=np.int64)
         if open_.any():              # (settle takes them too, held at one point: one evaluation, no copies)
-            run[open_] = (self.vlo, self.vlo, self.vlo, 0.0, 0.0, 0.0)
-        start = run[:, 2] + np.einsum("nd,nd->n", run[:, 3:], q)
-        out = self.settle(rows, start, run[:, 0], run[:, 1])
-        hard = np.flatnonzero(open_ | ~out[4])
-        if len(hard):
-            hard = self._settle_candidates(vox, rows, hard, where[hard], out)
+            run[open_] = (self.vlo, self.vlo, self.vlo, 0.0, 0.0, 0.0, 0.0, 0.0)
+            at, pair, first, which = self._candidate_pairs(vox, np.flatnonzero(open_), where)
+        n = len(rows)
+        if len(pair):                # (and one row per candidate of an open row's voxel)
+            cand = vox.candidates[which]
+            run = np.concatenate([run, cand])
+            q = np.concatenate([q, q[at][pair]])
+            rows = np.concatenate([rows, rows[at][pair]])
+        start = run[:, 2] + np.einsum("nd,nd->n", run[:, 3:6], q)
+        spans = run[:, 6].astype(np.int64), run[:, 7].astype(np.int64)
+        out = self.settle(rows, start, run[:, 0], run[:, 1], spans)
+        if len(pair):
+            sub = [x[n:] for x in out]
+            out = [x[:n] for x in out]
+            best = np.lexsort((sub[3], pair))[first]                          # each row's nearest pair
+            for x, y in zip(out, sub):
+                x[at] = y[best]
+            out[4][at] = np.logical_and.reduceat(sub[4], first)
+        left = open_
+        left[at] = False                                                       # (open, without candidates)
+        hard = np.flatnonzero(left | ~out[4])
         if len(hard):
             for x, y in zip(out, self.cell_search_all(rows[hard])):
                 x[hard] = y
-        return out
+        return tuple(out)
 
-    def _settle_candidates(self, vox, rows, hard, where, out):
-        """For the open rows ``hard`` (of ``rows``) in voxels ``where`` with candidates (see
-        :meth:`_Voxels._candidates`): Newton kept inside each candidate, the nearest kept, into
-        ``out`` (as :meth:`global_search` returns). Returns the rows still open."""
-        count = vox.candidate_count[where]
+    @staticmethod
+    def _candidate_pairs(vox, open_rows, where):
+        """The rows of ``open_rows`` whose voxels (of ``where``, all rows) have candidates (see
+        :meth:`_Voxels._candidates`): (at (m,) those rows, pair (P,) each pair's index in ``at``,
+        first (m,) each row's first pair, which (P,) each pair's row of ``vox.candidates``)."""
+        count = vox.candidate_count[where[open_rows]]
         some = count > 0
-        if not some.any():
-            return hard
-        at, count = hard[some], count[some]
-        pair = np.repeat(np.arange(len(at)), count)                            # each pair's row of ``at``
+        at, count = open_rows[some], count[some]
+        pair = np.repeat(np.arange(len(at)), count)
         first = np.cumsum(count) - count
-        which = vox.candidate_first[where[some]][pair] + np.arange(len(pair)) - first[pair]
-        cand = vox.candidates[which]
-        qp = self.q[rows[at]][pair]
-        sub = self.settle(rows[at][pair], cand[:, 2] + np.einsum("nd,nd->n", cand[:, 3:], qp), cand[:, 0], cand[:, 1])
-        best = np.lexsort((sub[3], pair))[first]                              # each row's nearest pair
-        for x, y in zip(out, sub):
-            x[at] = y[best]
-        out[4][at] = np.logical_and.reduceat(sub[4], first)
-        return np.sort(np.concatenate([hard[~some], at[~out[4][at]]]))
+        which = vox.candidate_first[where[at]][pair] + np.arange(len(pair)) - first[pair]
+        return at, pair, first, which
 
     def cell_search_all(self, rows):
         """Newton from the middle of the cell whose mid segment comes nearest, for queries

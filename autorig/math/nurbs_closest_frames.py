@@ -25,7 +25,7 @@ import numpy as np
 
 from autorig.math.components import components_dot
 from autorig.math.nurbs import _prepare, _sample_params, _span_polys, basis_functions
-from autorig.math.nurbs_closest import _Cells, _keep_closer_general
+from autorig.math.nurbs_closest import _Cells, _keep_closer_general, _product_weights
 from autorig.math.nurbs_search import _bezier_rows, on_surface_tolerance2
 
 __all__ = ["RuledFrames", "solve_ruled_frames"]
@@ -157,22 +157,23 @@ class RuledFrames:
             w = qt - a
             dd = components_dot(d, d)
             live = dd > 1e-300
-            dd = np.where(live, dd, 1.0)
+            pointlike = not live.all()              # some rulings are points (D = 0): t held at 0 there
+            if pointlike:
+                dd = np.where(live, dd, 1.0)
             t = np.clip(components_dot(w, d) / dd, 0.0, 1.0)
-            t[~live] = 0.0
+            if pointlike:
+                t[~live] = 0.0
             r = t * d - w                                                      # S − q
             sv = a1 + t * d1
             f = components_dot(r, r)
             hit = f <= self.on_surface2
-            first = active is None          # every row's state stored whole (cheap); those stepping on overwrite it
-            if first or it == iterations or hit.all():
-                put(slice(None), t, v, f, hit, r + qt, d, sv)
+            # (each row's state is stored once, where it stops)
             if it == iterations or hit.all():
+                put(slice(None), t, v, f, hit, r + qt, d, sv)
                 break
             if 2 * np.count_nonzero(hit) > len(hit):   # most on the surface (warm starts): step only the others
-                if not first:
-                    k = np.flatnonzero(hit)
-                    put(k, t[k], v[k], f[k], True, (r + qt)[:, k], d[:, k], sv[:, k])
+                k = np.flatnonzero(hit)
+                put(k, t[k], v[k], f[k], True, (r + qt)[:, k], d[:, k], sv[:, k])
                 k = np.flatnonzero(~hit)
                 active = k if active is None else active[k]
                 v, span, t, live, dd, f, qt = v[k], span[k], t[k], live[k], dd[k], f[k], qt[:, k]
@@ -182,7 +183,10 @@ class RuledFrames:
             # the Newton step on F(v) for every row (those on the surface are not updated)
             svv = a2 + t * d2
             svsv = components_dot(sv, sv)
-            b = np.where(live & (t > 0.0) & (t < 1.0), components_dot(d, sv) + components_dot(d1, r), 0.0)
+            inner = (t > 0.0) & (t < 1.0)                                       # t free: it moves with v
+            if pointlike:
+                inner &= live
+            b = np.where(inner, components_dot(d, sv) + components_dot(d1, r), 0.0)
             h = svsv + components_dot(svv, r) - b * b / dd
             curved = h > 0.0
             g = components_dot(sv, r)
@@ -190,12 +194,10 @@ class RuledFrames:
             stalled = ~curved if local else ~curved | (f - g * step > 0.25 * f)
             new_v = np.clip(v - step, self.kv.lo, self.kv.hi)
             small = curved & (np.abs(new_v - v) <= taylor) & ~hit
-            stop = np.flatnonzero((hit | stalled) & ~small)
-            if len(stop) and not first:
-                put(stop, t[stop], v[stop], f[stop], hit[stop], (r + qt)[:, stop], d[:, stop], sv[:, stop])
             n_small = np.count_nonzero(small)
             if n_small:                 # converged: the point there from the expansion at hand
-                # (every row at once where those are most of all rows, stored by mask: no gathers)
+                # (every row at once where those are most of all rows, no gathers: the others'
+                # states are stored after this, or where they stop)
                 whole = active is None and 2 * n_small > len(small)
                 k = slice(None) if whole else np.flatnonzero(small)
                 dv = new_v[k] - v[k]
@@ -203,13 +205,11 @@ class RuledFrames:
                 dt = np.clip(tk - b[k] * dv / dd[k], 0.0, 1.0) - tk
                 res = r[:, k] + dk * dt + svk * dv + 0.5 * svvk * dv * dv + d1k * dt * dv
                 fs = components_dot(res, res)
-                state = (tk + dt, new_v[k], fs, True if local else fs <= self.on_surface2, res + qt[:, k],
-                         dk + d1k * dv, svk + svvk * dv + d1k * dt)
-                if whole:
-                    for field, x in zip((0, 1, 2, 3, slice(4, 7), slice(7, 10), slice(10, 13)), state):
-                        np.copyto(out[field], x, where=small)
-                else:
-                    put(k, *state)
+                put(k, tk + dt, new_v[k], fs, True if local else fs <= self.on_surface2, res + qt[:, k],
+                    dk + d1k * dv, svk + svvk * dv + d1k * dt)
+            stop = np.flatnonzero((hit | stalled) & ~small)
+            if len(stop):
+                put(stop, t[stop], v[stop], f[stop], hit[stop], (r + qt)[:, stop], d[:, stop], sv[:, stop])
             going = np.flatnonzero(~(hit | small | stalled))
             if not len(going):
                 break
@@ -249,13 +249,16 @@ class RuledFrames:
         dist2 = np.einsum("kdm,kdm->km", w, w) - wd                            # (K, m)
         near = np.argmin(dist2, axis=0)
         k = np.clip(near, 1, len(vs) - 2)
-        f0, f1, f2 = (np.take_along_axis(dist2, (k + j)[None], axis=0)[0] for j in (-1, 0, 1))
-        d0, d2 = vs[k - 1] - vs[k], vs[k + 1] - vs[k]
+        m = dist2.shape[1]
+        at = k * m + np.arange(m)                   # each row's sample k, flat
+        f0, f1, f2 = (np.take(dist2, at + j * m) for j in (-1, 0, 1))
+        v0, v1, v2 = vs[k - 1], vs[k], vs[k + 1]
+        d0, d2 = v0 - v1, v2 - v1
         g0, g2 = f0 - f1, f2 - f1                   # >= 0 where the middle one is the nearest
         den = g0 * d2 - g2 * d0
         inner = (near == k) & (den > 0.0)
-        vertex = vs[k] + 0.5 * (g0 * d2 * d2 - g2 * d0 * d0) / np.where(inner, den, 1.0)
-        return np.where(inner, np.clip(vertex, vs[k - 1], vs[k + 1]), vs[near])
+        vertex = v1 + 0.5 * (g0 * d2 * d2 - g2 * d0 * d0) / np.where(inner, den, 1.0)
+        return np.where(inner, np.clip(vertex, v0, v2), vs[near])
 
 
 class _FrameCells:
@@ -398,11 +401,12 @@ class _FrameCells:
         j = mov[j]
         if len(i):
             nets = self._frame_nets(rows[i], j)                                         # (K, p+1, 6)
-            low[i, j], rho[i, j] = self._net_distance(qt[:, i, 0], nets)
-            k = np.flatnonzero((low[i, j] - rho[i, j] < d_up[i]) | is_home[i, j])     # near on the exact bounds
+            low_k, rho_k = self._net_distance(qt[:, i, 0], nets)
+            low[i, j], rho[i, j] = low_k, rho_k
+            k = np.flatnonzero((low_k - rho_k < d_up[i]) | is_home[i, j])             # near on the exact bounds
             # (each cell in its own parameter, width 1: F's convexity, hence the reach, does not
             # depend on the parameter's scale)
-            reach[i[k], j[k]] = _Cells(nets[k], np.arange(len(k) + 1.0), self.p, np.empty(0)).reach
+            reach[i[k], j[k]] = _ReachBounds(np.take(np.moveaxis(nets, 0, -1), k, axis=-1), self.p).reach
         near = (low - rho < d_up[:, None]) | is_home
         convex = low * (1.0 + 1e-12) + pad + rho < reach
         # the near cells: one run holding home, in one C¹ piece, F convex on each
@@ -414,21 +418,26 @@ class _FrameCells:
 
     def _frame_nets(self, rows, cell):
         """(K, p+1, 6) the Bézier nets (A's then B's coordinates) of cells ``cell`` (K,) on
-        the frames of queries ``rows`` (K,), from each frame's own CVs."""
+        the frames of queries ``rows`` (K,), from each frame's own CVs (a view of (p+1, 6, K)
+        memory: rows last, for the component arithmetic of :meth:`_net_distance` and
+        :class:`_ReachBounds`)."""
         start = rows * self.frame_size + self.first[cell] * 3
         pts = np.take(self.cv_flat, self.offsets[:, :, None] + start)                  # (CV, 6, K)
-        return np.einsum("ijk,jdk->kid", np.take(self.support, cell, axis=2), pts)
+        return np.moveaxis(np.einsum("ijk,jdk->idk", np.take(self.support, cell, axis=2), pts), -1, 0)
 
     def _net_distance(self, qt, nets):
         """(|q − mid segment|, ρ) (K,) each for queries qt (3, K) and nets (K, p+1, 6), the
         mid segment and ρ as :class:`_Cells` has them (its rows' points at the cell's middle;
         every net point within ρ of its row's)."""
-        mid = np.einsum("i,kid->kd", self.mid_weights, nets)                            # (K, 6)
-        off = nets - mid[:, None]
-        rho = np.sqrt(np.maximum(np.einsum("kid,kid->ki", off[..., :3], off[..., :3]),
-                                 np.einsum("kid,kid->ki", off[..., 3:], off[..., 3:])).max(axis=1))
-        d = mid[:, 3:] - mid[:, :3]
-        at = np.concatenate([mid[:, :3].T, d.T, 1.0 / np.maximum(np.einsum("kd,kd->k", d, d), 1e-300)[None]])
+        nets = np.moveaxis(nets, 0, -1)                                                 # (p+1, 6, K)
+        mid = np.einsum("i,idk->dk", self.mid_weights, nets)                            # (6, K)
+        sq = nets - mid
+        sq *= sq                                                                        # squared offsets
+        rho = np.sqrt(np.maximum(sq[:, 0] + sq[:, 1] + sq[:, 2], sq[:, 3] + sq[:, 4] + sq[:, 5]).max(axis=0))
+        at = np.empty((7, len(rho)))
+        at[:3] = mid[:3]
+        d = np.subtract(mid[3:], mid[:3], out=at[3:6])
+        at[6] = 1.0 / np.maximum(components_dot(d, d), 1e-300)
         return self._mid_distance(qt, at), rho
 
     @staticmethod
@@ -442,6 +451,50 @@ class _FrameCells:
         wy -= t * dy
         wz -= t * dz
         return np.sqrt(wx * wx + wy * wy + wz * wz)
+
+
+class _ReachBounds:
+    """The bounds of cells of width 1 with Bézier nets ``nets`` (p+1, 6, K) (A's then B's
+    coordinates, cells last) that :meth:`autorig.math.nurbs_closest._Cells._convex_reach` reads,
+    and its ``reach`` (K,) from them: only what :meth:`_FrameCells._certify_exact` needs of a
+    :class:`_Cells` (the same bounds: floors of |D| and |S_v|, ceilings of |S_vv|, |D_v| and
+    |D·S_v|, the last from the Bernstein product of the D and S_v nets), in components."""
+
+    _convex_reach = _Cells._convex_reach
+
+    def __init__(self, nets, p: int):
+        a, b = nets[:, :3], nets[:, 3:]                                           # (p+1, 3, K)
+        dd = b - a
+        da, db = p * np.diff(a, axis=0), p * np.diff(b, axis=0)                   # S_v nets (p, 3, K)
+        self.alpha = _component_floor(dd) ** 2
+        self.sigma = _component_floor(np.concatenate([da, db])) ** 2
+        bend = (p - 1) * np.concatenate([np.diff(da, axis=0), np.diff(db, axis=0)])     # S_vv nets
+        self.m_vv = _component_max_norm(bend)
+        self.m_dv = _component_max_norm(db - da)
+        # D·S_v = (1−t)D·A' + tD·B', each a Bernstein product (weights W of degrees p and p−1)
+        w = _product_weights(p, p - 1).reshape(-1, 2 * p).T                     # (2p, (p+1)·p)
+        self.beta = np.zeros(dd.shape[-1])
+        for s in (da, db):
+            dots = components_dot(dd.swapaxes(0, 1)[:, :, None], s.swapaxes(0, 1)[:, None])    # (p+1, p, K)
+            np.maximum(self.beta, np.abs(w @ dots.reshape(-1, dd.shape[-1])).max(axis=0), out=self.beta)
+        self.collapsed = _component_max_norm(dd) == 0.0                               # A = B on the whole cell
+        self.reach = self._convex_reach()
+
+
+def _component_floor(points):
+    """(K,) lower bound on |x| over the convex hull of ``points`` (k, 3, K) (as
+    :func:`autorig.math.nurbs_closest._floor`, points first, coordinates, then cells)."""
+    mean = points.sum(axis=0) / len(points)
+    unit = mean / np.maximum(np.sqrt(components_dot(mean, mean)), 1e-300)
+    return np.maximum(components_dot(points.swapaxes(0, 1), unit[:, None]).min(axis=0), 0.0)
+
+
+def _component_max_norm(points):
+    """(K,) the largest |x| over ``points`` (k, 3, K) (0 for k = 0)."""
+    if not len(points):
+        return np.zeros(points.shape[-1])
+    xyz = points.swapaxes(0, 1)
+    return np.sqrt(components_dot(xyz, xyz).max(axis=0))
 
 
 def _widen(cells, nets, m, moved, h, p: int) -> None:

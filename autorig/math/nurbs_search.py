@@ -112,9 +112,6 @@ def on_surface_tolerance2(cvs) -> float:
     return (1e-11 * max(float(cvs.max(initial=0.0)), -float(cvs.min(initial=0.0)))) ** 2
 
 
-#: Solves per round of the general search's restarts (see SurfaceSearch.full_search_off).
-_ROUND_ROWS = 128
-
 #: The rounds of Newton's line search (see :meth:`SurfaceSearch.newton`), made once: (Newton
 #: candidate or descent (K,) bool, step factors (K,)) — the full step, the expansions of a
 #: crawling row, half the step, then the mixed round and the short descent steps.
@@ -192,10 +189,9 @@ class SurfaceSearch:
             np.multiply(wu[k, :, None], wv[l_, None, :], out=weights[m])
         weights = weights.reshape(len(orders), q, n)
         sd = np.zeros((3, 3, n, d))
+        ks, ls = np.array(orders).T
         for c in range(d):
-            out = np.einsum("kqn,qn->kn", weights, values[c])
-            for m, (k, l_) in enumerate(orders):
-                sd[k, l_, :, c] = out[m]
+            sd[ks, ls, :, c] = np.einsum("kqn,qn->kn", weights, values[c])
         return sd
 
     def _evaluate_cells(self, polys, uu, vv):
@@ -868,14 +864,15 @@ class SurfaceSearch:
     def full_search(self, idx):
         """Global search for queries ``idx``: (u, v, pos, dist², partials (2, n, d)).
 
-        Newton from the nearest grid sample; then, for every cell that may hold a closer
-        point (:meth:`doubtful_cells`: its bounds come nearer than the result and it may hold
-        a minimum at all), Newton again from that cell's nearest sample, keeping the closest
-        result; last, a solve kept inside each of the (at most two) most doubtful cells left,
-        the result's own cells included when f is not provably convex there, and (a
-        polynomial surface) inside the nearest pieces of every cell still in doubt
-        (:meth:`_doubtful_pieces`): a cell can hold several basins of f. An animated surface's
-        cells get the minimum tests of :meth:`doubtful_cells` only there, for the pairs left.
+        Newton from the nearest grid sample; then, in one batch, for every cell that may hold a
+        closer point (:meth:`doubtful_cells`: its bounds come nearer than the result and it may
+        hold a minimum at all), Newton again from that cell's nearest sample, a solve kept
+        inside each of the (at most two) most doubtful cells, the result's own cells included
+        when f is not provably convex there, and (a polynomial surface) inside the nearest
+        pieces of every cell in doubt (:meth:`_doubtful_pieces`): a cell can hold several basins
+        of f; the closest result is kept (see :meth:`full_search_off`, which also says when a
+        second batch follows). An animated surface's cells get the minimum tests of
+        :meth:`doubtful_cells` only for the in-cell solves and pieces.
         """
         gu, gv, d2 = self.grid(idx)
         best = np.argmin(d2, axis=-1)
@@ -902,95 +899,127 @@ class SurfaceSearch:
     def full_search_off(self, idx, u, v, pos, dist2, converged, partials, gu, gv, d2):
         """The restarts of :meth:`full_search` for results (u, v, pos, dist², converged,
         partials) of queries ``idx`` off the surface, from the sample grid (gu, gv (K,),
-        squared distances d2 (n, K)); the arrays are updated in place and returned."""
-        nu, nv = len(self.bu) - 1, len(self.bv) - 1
-        # Best first: each round takes, for every query still in doubt, the unvisited doubtful
-        # cell whose bound comes nearest and runs Newton from the cell's nearest sample, until
-        # no unvisited doubtful cell's bound comes nearer than the result (the result only
-        # gets closer, so cells ruled out for the first result stay ruled out). A second pass
-        # then minimizes over the cells still in doubt whose bounds come nearest (Newton kept
-        # inside the cell, from its centre): a start in a cell can slide into another basin.
-        # All queries of a round go through one batched solve; a round of few queries takes
-        # each one's several nearest doubtful cells at once (up to _ROUND_ROWS solves: below
-        # that a solve costs about as much for one row as for all), so it ends in fewer
-        # rounds, with the same cells left unvisited (those whose bound cannot beat the result).
+        squared distances d2 (n, K)); the arrays are updated in place and returned.
+
+        One batched Newton solve over (query, start) pairs, each query keeping its best: a
+        restart from the nearest sample of every cell in doubt but the result's own
+        (:meth:`doubtful_cells`; the result only gets closer, so no cell left out could beat it
+        later), a solve kept inside each of the two most doubtful cells (from its centre: a
+        start in a cell can slide into another basin) and (a polynomial surface) inside the
+        nearest pieces of every cell in doubt (:meth:`_doubtful_pieces`: a cell can hold several
+        basins of f). A query whose result this solve moved (by more than roundoff) gets a
+        second one around its new result: inside the most doubtful cell not yet solved in, and
+        inside the pieces in doubt now. Which solves a query gets follows from its own results
+        and bounds alone, not from how many other queries share the call; those results can
+        still differ by roundoff with the batch (numpy's reductions), which can tip a choice."""
+        nv = len(self.bv) - 1
         lb, candidates = self.doubtful_cells(idx, u, v, pos, np.sqrt(dist2), converged)  # (n, C)
         own = self.own_patches(u, v)
+        below = self._below(candidates, lb, dist2)
+        inside = candidates
+        if self.w is None and self.cv.ndim == 4:
+            # An animated surface's cells had no minimum tests (per-pair forms cost more than
+            # the restarts they save); the pairs in doubt get them for the in-cell solves, so
+            # those go to cells that can hold a closer minimum (a cell ruled out against this
+            # result holds no point closer than any later, closer one).
+            rows, cells = np.nonzero(below)
+            if len(rows):
+                drop = self._no_minimum_in_cell(rows, cells, self.q[idx[rows]])
+                test = np.flatnonzero(~drop & converged[rows])
+                drop[test] = self._convex_around_result(idx, u, v, rows[test], cells[test])
+                inside = candidates.copy()
+                inside[rows[drop], cells[drop]] = False
+        # restarts from samples of the result's own cells would only find it again; the
+        # in-cell solves look into them too when they are in doubt
+        r_rows, r_cells = np.nonzero(below & ~own)
         member = ((gu[None, :] >= self.bu[:-1, None, None]) & (gu[None, :] <= self.bu[1:, None, None])
                   & (gv[None, :] >= self.bv[None, :-1, None]) & (gv[None, :] <= self.bv[None, 1:, None]))
-        member = member.reshape(nu * nv, -1)                                    # (C, K) sample in cell
-        # A polynomial surface's in-cell pass ends with solves inside pieces of every cell
-        # still in doubt (visited or not; see _doubtful_pieces), in its last round's solve.
-        pieces = self.w is None
-        for inside, rounds in ((False, nu * nv), (True, 2)):
-            if inside and pieces and self.cv.ndim == 4:
-                # An animated surface's cells had no minimum tests (per-pair forms cost more
-                # than the restarts they save); the few pairs still in doubt get them here, so
-                # the in-cell solves and pieces go to cells that can hold a closer minimum.
-                dist = np.sqrt(dist2)
-                rows, cells = np.nonzero(candidates & (lb < (dist - 1e-10 * (1.0 + dist))[:, None]))
-                if len(rows):
-                    drop = self._no_minimum_in_cell(rows, cells, self.q[idx[rows]])
-                    test = np.flatnonzero(~drop & converged[rows])
-                    drop[test] = self._convex_around_result(idx, u, v, rows[test], cells[test])
-                    candidates[rows[drop], cells[drop]] = False
-            # restarts from samples of the result's own cells would only find it again; the
-            # in-cell pass looks into them too when they are in doubt
-            visited = own & ~candidates if inside else own.copy()
-            k = 0                                       # cells taken per query so far, at most
-            while k < rounds:
-                dist = np.sqrt(dist2)
-                below = candidates & (lb < (dist - 1e-10 * (1.0 + dist))[:, None])
-                doubt = below & ~visited
-                rows = np.flatnonzero(doubt.any(axis=1))
-                # cells per query this round (the in-cell pass takes one at a time: the pieces of
-                # its last round are chosen by the result of the round before)
-                per = 1 if inside else min(rounds - k, max(1, _ROUND_ROWS // max(len(rows), 1)))
-                k += per
-                last = inside and pieces and (k >= rounds or not len(rows))
-                if not len(rows) and not last:
-                    break
-                ranked = np.where(doubt[rows], lb[rows], np.inf)
-                if per == 1:
-                    cells = np.argmin(ranked, axis=1)
-                else:       # each query's `per` nearest doubtful cells (nearest first)
-                    ranked = np.argsort(ranked, axis=1, kind="stable")[:, :per]
-                    taken = np.take_along_axis(doubt[rows], ranked, axis=1)
-                    rows, cells = np.broadcast_to(rows[:, None], ranked.shape)[taken], ranked[taken]
-                visited[rows, cells] = True
-                pu, pv = np.divmod(cells, nv)
-                cell = (self.bu[pu], self.bu[pu + 1], self.bv[pv], self.bv[pv + 1])
-                if last:
-                    # a result on an interior crease gets its own cells' pieces too
-                    crease_u, crease_v = self._creases()
-                    kink = (np.isin(u, self.bu[1:-1][crease_u[1:-1]])
-                            | np.isin(v, self.bv[1:-1][crease_v[1:-1]]))
-                    p_rows, p_cells = np.nonzero(below | (self.own_patches(u, v) & kink[:, None]))
-                    at, rect = self._doubtful_pieces(idx, p_rows, p_cells, u, v, pos, dist2, kink)
-                    rows = np.concatenate([rows, at])
-                    cell = tuple(np.concatenate([a, b]) for a, b in zip(cell, rect))
-                    if not len(rows):
-                        break
-                if inside:
-                    cu, cv_, cpos, cd2, cconv, cpart = self.newton(idx[rows], 0.5 * (cell[0] + cell[1]),
-                                                                   0.5 * (cell[2] + cell[3]), cell=cell)
-                    cconv[:] = False            # (a minimum over its cell only)
-                else:
-                    start = np.argmin(np.where(member[cells], d2[rows], np.inf), axis=1)
-                    cu, cv_, cpos, cd2, cconv, cpart = self.newton(idx[rows], gu[start], gv[start])
-                if last or per > 1:        # each query's best solve
-                    order = np.lexsort((cd2, rows))
-                    order = order[np.r_[True, rows[order][1:] != rows[order][:-1]]]
-                    rows, cu, cv_, cpos, cd2, cconv, cpart = (rows[order], cu[order], cv_[order], cpos[order],
-                                                              cd2[order], cconv[order], cpart[:, order])
-                better = cd2 < dist2[rows]
-                take = rows[better]
-                u[take], v[take], pos[take], dist2[take] = cu[better], cv_[better], cpos[better], cd2[better]
-                converged[take] = cconv[better]
-                partials[:, take] = cpart[:, better]
-                if last:
-                    break
+        start = np.argmin(np.where(member.reshape(len(member) * nv, -1)[r_cells], d2[r_rows], np.inf), axis=1)
+        result = (u, v, pos, dist2, converged, partials)
+        unsolved = below & inside                      # cells no solve has been kept inside yet
+        before = dist2.copy()
+        everyone = np.ones(len(idx), dtype=bool)
+        self._keep_best(idx, [(r_rows, gu[start], gv[start], None)]
+                        + self._inside_solves(idx, everyone, unsolved, 2, lb, inside, result), result)
+        dist = np.sqrt(before)
+        moved = np.sqrt(dist2) < dist - 1e-10 * (1.0 + dist)        # beyond roundoff (the bounds' slack)
+        if moved.any():
+            unsolved &= moved[:, None] & self._below(inside, lb, dist2)
+            self._keep_best(idx, self._inside_solves(idx, moved, unsolved, 1, lb, inside, result), result)
         return u, v, pos, dist2, partials
+
+    @staticmethod
+    def _below(candidates, lb, dist2):
+        """(n, C) bool: the candidate cells whose bound ``lb`` comes nearer than the results' (by
+        more than their roundoff slack)."""
+        dist = np.sqrt(dist2)
+        return candidates & (lb < (dist - 1e-10 * (1.0 + dist))[:, None])
+
+    def _inside_solves(self, idx, queries, unsolved, cells_each, lb, inside, result):
+        """Solves kept inside cells and pieces for the queries ``queries`` (n,) bool, as the
+        result (u, v, pos, dist², converged, partials) stands: inside each query's
+        ``cells_each`` cells of least bound ``lb`` (n, C) among ``unsolved`` (n, C) bool (the
+        first of equals; the cells taken are removed from it), from the cell's centre, and (a
+        polynomial surface) inside the nearest pieces of its cells in doubt among ``inside``
+        (:meth:`_doubtful_pieces`). A list of solves as :meth:`_keep_best` takes them."""
+        u, v, pos, dist2, converged, _ = result
+        solves = []
+        for _ in range(cells_each):
+            rows = np.flatnonzero(unsolved.any(axis=1))
+            cells = np.argmin(np.where(unsolved[rows], lb[rows], np.inf), axis=1)
+            unsolved[rows, cells] = False
+            cu, cv_ = np.divmod(cells, len(self.bv) - 1)
+            rect = (self.bu[cu], self.bu[cu + 1], self.bv[cv_], self.bv[cv_ + 1])
+            solves.append((rows, 0.5 * (rect[0] + rect[1]), 0.5 * (rect[2] + rect[3]), rect))
+        if self.w is None:
+            # a result on an interior crease gets its own cells' pieces too
+            crease_u, crease_v = self._creases()
+            kink = np.isin(u, self.bu[1:-1][crease_u[1:-1]]) | np.isin(v, self.bv[1:-1][crease_v[1:-1]])
+            p_rows, p_cells = np.nonzero(queries[:, None] & (self._below(inside, lb, dist2)
+                                                             | (self.own_patches(u, v) & kink[:, None])))
+            at, rect = self._doubtful_pieces(idx, p_rows, p_cells, u, v, pos, dist2, kink | ~converged)
+            solves.append((at, 0.5 * (rect[0] + rect[1]), 0.5 * (rect[2] + rect[3]), rect))
+        return solves
+
+    def _keep_best(self, idx, solves, result):
+        """Run the solves ``solves`` — each (query rows (m,), starts u0, v0 (m,), and None (the
+        whole domain) or a rectangle (u_lo, u_hi, v_lo, v_hi) each (m,) to stay inside) — as one
+        Newton batch, and keep each query's best where it beats the query's own result (u, v,
+        pos, dist², converged, partials), updated in place; of equal results the earlier
+        solve's. A minimum over a rectangle counts as not converged (it may sit on a side).
+
+        On an open surface the domain is one more rectangle, so every solve shares one batch:
+        its iterations and their fixed cost are paid once. A periodic direction wraps instead of
+        stopping at the domain's ends, so there the free solves and those kept inside
+        rectangles go in two batches."""
+        u, v, pos, dist2, converged, partials = result
+        solves = [s for s in solves if len(s[0])]
+        if not solves:
+            return
+        rows = np.concatenate([s[0] for s in solves])
+        free = np.concatenate([np.full(len(s[0]), s[3] is None) for s in solves])
+        u0, v0 = (np.concatenate([s[k] for s in solves]) for k in (1, 2))
+        if (self.periodic_u or self.periodic_v) and free.any() and not free.all():
+            cell = tuple(np.concatenate([s[3][k] for s in solves if s[3] is not None]) for k in range(4))
+            apart = np.flatnonzero(free), np.flatnonzero(~free)
+            outs = [self.newton(idx[rows[a]], u0[a], v0[a], cell=c) for a, c in zip(apart, (None, cell))]
+            back = np.argsort(np.concatenate(apart))                 # the solves' own order again
+            cu, cv_, cpos, cd2, cconv = (np.concatenate([o[k] for o in outs])[back] for k in range(5))
+            cpart = np.concatenate([o[5] for o in outs], axis=1)[:, back]
+        else:
+            def rect(s):
+                m = len(s[0])
+                return s[3] if s[3] is not None else (np.full(m, self.ulo), np.full(m, self.uhi),
+                                                      np.full(m, self.vlo), np.full(m, self.vhi))
+            cell = None if free.all() else tuple(np.concatenate(x) for x in zip(*map(rect, solves)))
+            cu, cv_, cpos, cd2, cconv, cpart = self.newton(idx[rows], u0, v0, cell=cell)
+        cconv &= free
+        order = np.lexsort((cd2, rows))                 # stable: of equals, the earlier solve's
+        order = order[np.r_[True, rows[order][1:] != rows[order][:-1]]]
+        order = order[cd2[order] < dist2[rows[order]]]
+        take = rows[order]
+        u[take], v[take], pos[take], dist2[take] = cu[order], cv_[order], cpos[order], cd2[order]
+        converged[take], partials[:, take] = cconv[order], cpart[:, order]
 
     def _piece_nets_of(self, nets, split):
         """Bézier nets of the split × split pieces of cells with nets ``nets`` (m, Q, d):
@@ -1005,16 +1034,18 @@ class SurfaceSearch:
         both = (tv @ along_u).reshape(split, pv, split, pu, m, d)                 # (l, b, k, a, m, d)
         return np.transpose(both, (3, 1, 4, 2, 0, 5)).reshape(pu * pv, m, split * split, d)
 
-    def _doubtful_pieces(self, idx, rows, cells, u, v, pos, dist2, kink, split=4, keep=4):
+    def _doubtful_pieces(self, idx, rows, cells, u, v, pos, dist2, own_too, split=4, keep=4):
         """Pieces to solve in for (query row, cell) pairs ``rows``, ``cells`` of a polynomial
         surface: (rows (m,), (u_lo, u_hi, v_lo, v_hi) each (m,)).
 
         Each cell splits into split × split pieces (the Bézier sub-nets of its net: once per
         cell of a constant surface, per pair of an animated one); a piece is bounded by its
         box and by the half-space along the residual q − pos (as :meth:`lower_bounds`), and
-        kept where the bound comes nearer than the result (u, v, pos, dist² per row), except
-        the piece holding the result (Newton there would only find it again) unless the result
-        lies on a crease (``kink`` (n,) bool): at most ``keep`` per query, nearest bound first."""
+        kept where the bound comes nearer than the result (u, v, pos, dist² per row): at most
+        ``keep`` per query, nearest bound first, besides the piece holding the result. That one
+        is kept only where ``own_too`` (n,) bool is True (a result on a crease, or one Newton did
+        not converge to: it may have crawled toward a crease and stopped short); elsewhere Newton
+        there would only find the result again."""
         if not len(rows):
             return rows, (np.empty(0),) * 4
         nets = self._boxes[3]                                                    # (C, Q, [N,] d)
@@ -1048,10 +1079,12 @@ class SurfaceSearch:
         ur, vr = u[rows_k], v[rows_k]
         holds = (ur >= rect[0]) & (ur <= rect[1]) & (vr >= rect[2]) & (vr <= rect[3])
         dist = np.sqrt(dist2[rows_k])
-        order = np.flatnonzero((bound < dist - 1e-10 * (1.0 + dist)) & (kink[rows_k] | ~holds))
+        doubt = bound < dist - 1e-10 * (1.0 + dist)
+        order = np.flatnonzero(doubt & ~holds)
         order = order[np.lexsort((bound[order], rows_k[order]))]
         ranked = rows_k[order]
         order = order[np.arange(len(order)) - np.searchsorted(ranked, ranked) < keep]
+        order = np.concatenate([order, np.flatnonzero(doubt & holds & own_too[rows_k])])
         return rows_k[order], tuple(x[order] for x in rect)
 
     def warm_search(self, u0, v0):

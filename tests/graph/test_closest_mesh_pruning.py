@@ -106,3 +106,22 @@ def test_points_in_one_cell_in_any_order_give_the_same_answers():
     rp = mesh.closest_point(q[perm])
     for key in r:
         np.testing.assert_array_equal(rp[key], r[key][perm])
+
+
+@pytest.mark.parametrize("margin", [0.0, 0.05])
+def test_centroid_search_skips_only_triangles_farther_than_the_first_plus_margin(margin):
+    # Triangles of mixed sizes (centroid-to-corner radii 0.05 … 0.5): a triangle left
+    # unmeasured (inf) must be farther than the first centroid's triangle plus the margin, and
+    # the measured ones carry the kernel's own squared distances.
+    rng = np.random.default_rng(14)
+    mesh = soup(rng, 200)
+    p = rng.uniform(-1.5, 1.5, (300, 3))
+    dist, idx, d2 = mesh._centroid_search(p, 24, margin)
+    truth = all_distances(mesh, p)[np.arange(len(p))[:, None], idx]            # (300, 24)
+    centroids = mesh.vertices[mesh.faces].mean(axis=1)
+    np.testing.assert_allclose(dist, np.linalg.norm(p[:, None] - centroids[idx], axis=-1), atol=1e-12)
+    skipped = np.isinf(d2)
+    assert 0.2 < skipped.mean() < 0.95                                            # the bound does prune
+    assert not skipped[:, 0].any()
+    assert np.all(truth[skipped] > (truth[:, :1] + margin).repeat(24, axis=1)[skipped])
+    np.testing.assert_array_equal(np.sqrt(d2[~skipped]), truth[~skipped])

@@ -462,6 +462,32 @@ def test_queries_in_candidate_voxels_vs_brute_force(make):
     np.testing.assert_allclose(np.sum((pos - q) ** 2, -1), f, atol=1e-12)
 
 
+@pytest.mark.parametrize("make", [_ribbon, _kinked, _collapsed])
+def test_the_grid_stores_each_interval_s_spans(make):
+    """The runs' and candidates' span columns (handed to settle: at an interval's end F' is the
+    one-sided derivative from inside) are the spans just inside each end: the one holding lo⁺
+    (a point interval on a break: the span after it) and the one holding hi⁻ (the span before
+    it), from the knot vector's distinct values."""
+    search, rows_cv, knots, degree = _search_of(make, np.zeros((1, 3)))
+    vox = search.shape.voxels(nc._GRID_QUERIES)
+    lo_d, hi_d = nb.knot_domain(knots, degree)
+    breaks = np.unique(np.clip(knots, lo_d, hi_d))
+    eps = 1e-9 * (hi_d - lo_d)
+
+    def span_of(x):                     # the span whose open interior holds x (clipped to the domain)
+        inside = (breaks[:-1, None] < x) & (x < breaks[1:, None])
+        return np.where(x <= lo_d, 0, np.where(x >= hi_d, len(breaks) - 2, np.argmax(inside, axis=0)))
+
+    settled = np.flatnonzero(~np.isnan(vox.lo))
+    rows = np.concatenate([vox.runs[settled], vox.candidates])
+    assert len(settled) and len(vox.candidates)
+    np.testing.assert_array_equal(rows[:, 6], span_of(rows[:, 0] + eps))
+    np.testing.assert_array_equal(rows[:, 7], span_of(rows[:, 1] - eps))
+    if make is _kinked:                 # (intervals ending at the C⁰ kink v = 1 take its left span)
+        at_kink = rows[:, 1] == 1.0
+        assert at_kink.any() and np.all(rows[at_kink, 7] == 0)
+
+
 def _f_along(rows_cv, knots, degree, q, vs):
     """(n, m) F(v) = min_t |S(t, v) − q|² at the samples vs (m,) (exact in t)."""
     a, b = nb.curve_point(rows_cv[0], knots, degree, vs), nb.curve_point(rows_cv[1], knots, degree, vs)

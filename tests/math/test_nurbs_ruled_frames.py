@@ -465,6 +465,30 @@ def test_exact_frame_bounds_certify_where_the_common_ones_cannot(make):
     assert np.count_nonzero(ok & left) > 0.5 * np.count_nonzero(left)
 
 
+@pytest.mark.parametrize("p", [1, 2, 3, 5])
+def test_reach_bounds_match_the_cells(p):
+    """:class:`_ReachBounds` (only the bounds the convex reach reads, in components, cells last)
+    gives what :class:`nurbs_closest._Cells` gives on the same nets of width 1: random nets of
+    several scales, nets with A = B (collapsed: D = 0 throughout) and nearly collapsed ones."""
+    from autorig.math.nurbs_closest import _Cells
+
+    rng = np.random.default_rng(40 + p)
+    nets = rng.normal(size=(6, 300, p + 1, 6)) * np.array([0.01, 1.0, 1.0, 1.0, 0.02, 1.0])[:, None, None, None]
+    nets[2, ..., 3:] = nets[2, ..., :3]                                         # collapsed
+    nets[3, ..., 3:] = nets[3, ..., :3] + 1e-3 * rng.normal(size=(300, p + 1, 3))     # nearly
+    ramp = np.linspace(0.0, 1.0, p + 1)[:, None] * rng.normal(size=(300, 1, 3))      # straight strips, wiggling
+    nets[4] += np.concatenate([ramp, ramp + rng.normal(size=(300, 1, 3))], axis=-1)
+    nets[5, :, :, 3:] = nets[5, :, :1, 3:] + 0.1 * rng.normal(size=(300, p + 1, 3))   # B nearly still
+    nets = nets.reshape(-1, p + 1, 6)
+    cells = _Cells(nets, np.arange(len(nets) + 1.0), p, np.empty(0))
+    bounds = ncf._ReachBounds(np.ascontiguousarray(np.moveaxis(nets, 0, -1)), p)
+    for field in ("alpha", "sigma", "beta", "m_vv", "m_dv"):
+        np.testing.assert_allclose(getattr(bounds, field), getattr(cells, field), rtol=1e-9, atol=1e-12)
+    np.testing.assert_array_equal(bounds.collapsed, cells.collapsed)
+    assert np.count_nonzero(cells.collapsed) == 300 and np.count_nonzero(np.isfinite(cells.reach) & (cells.reach > 0)) > 100
+    np.testing.assert_allclose(bounds.reach, cells.reach, rtol=1e-9)
+
+
 @pytest.mark.parametrize("make", SURFACES)
 def test_frames_evaluate_from_coefficients_matches_surface_derivatives(make):
     """The Horner path on kept span coefficients (``at`` = (spans, coefficients), as Newton's
