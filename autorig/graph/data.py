@@ -575,15 +575,17 @@ class MeshData:
 
     def _closest_constant(self, q: np.ndarray, qc) -> np.ndarray:
         """Closest face (n,) int64 to each point q (n, 3) of a constant mesh (``qc``: q's three
-        components, contiguous)."""
+        components, contiguous). A point that is not finite has no closest face: it gets face 0
+        (a NaN point then comes out NaN, as on a surface), not an error."""
         grid = self._grid
         slot = grid.lookup(q)
         handled = slot >= 0
         if handled.all():
             return grid.closest(qc, slot)
-        face = np.empty(len(q), dtype=np.int64)
+        face = np.zeros(len(q), dtype=np.int64)
         face[handled] = grid.closest([c[handled] for c in qc], slot[handled])
-        face[~handled] = self._closest_kdtree(q[~handled])
+        search = ~handled & np.isfinite(q).all(axis=1)        # the grid hands non-finite points back
+        face[search] = self._closest_kdtree(q[search])
         return face
 
     def _closest_kdtree(self, q: np.ndarray) -> np.ndarray:

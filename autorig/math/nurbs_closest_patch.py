@@ -117,23 +117,27 @@ def _raise(x, shape):
 
 def _affine(forms):
     """Coefficients affine in q, (C, i, j, 4) each (constant, then the factors of −q), stacked
-    for :func:`_at_points`: (constant (C, m), factors of q (C, m, 3)), m = Σ i·j."""
+    for :func:`_at_points`: (constant (m, C), factors of q (C, m, 3)), m = Σ i·j."""
     flat = np.concatenate([f.reshape(len(f), -1, 4) for f in forms], axis=1)
-    return np.ascontiguousarray(flat[..., 0]), np.ascontiguousarray(-flat[..., 1:])
+    return np.ascontiguousarray(flat[..., 0].T), np.ascontiguousarray(-flat[..., 1:])
 
 
 def _at_points(affine, q, cells):
-    """(m, P) the coefficients ``affine`` (from :func:`_affine`) at points q (P, 3) for cells
-    (P,) given cell by cell (non-decreasing): one matrix product per cell. Coefficient-major,
-    so that the bounds over a cell's coefficients reduce along the long, contiguous axis."""
+    """(m, P) the coefficients ``affine`` (from :func:`_affine`; a constant None: none) at
+    points q (P, 3) for cells (P,) given cell by cell (non-decreasing): one matrix product per
+    cell, then the constants of all pairs' cells added at once (one gather, not one strided add
+    per cell). Coefficient-major, so that the bounds over a cell's coefficients reduce along the
+    long, contiguous axis."""
     const, gain = affine
     qt = np.ascontiguousarray(q.T)
-    out = np.empty((const.shape[1], len(q)))
-    ends = np.searchsorted(cells, np.arange(len(const) + 1))
-    for c in np.flatnonzero(np.diff(ends)):
+    out = np.empty((gain.shape[1], len(q)))
+    ends = np.searchsorted(cells, np.arange(len(gain) + 1)).tolist()
+    for c in range(len(gain)):
         a, b = ends[c], ends[c + 1]
-        np.matmul(gain[c], qt[:, a:b], out=out[:, a:b])
-        out[:, a:b] += const[c][:, None]
+        if a < b:
+            np.matmul(gain[c], qt[:, a:b], out=out[:, a:b])
+    if const is not None:
+        out += np.take(const, cells, axis=1)
     return out
 
 
@@ -241,7 +245,7 @@ class PatchClosest:
             form[..., 1:] = _raise(first, const.shape[1:])
             slopes.append(form)
         self.slopes, self.slope_u_size = _affine(slopes), slopes[0].shape[1] * slopes[0].shape[2]
-        self.slope_spread = (np.zeros_like(self.slopes[0]), np.abs(self.slopes[1]))   # (their bounds over a box)
+        self.slope_spread = (None, np.abs(self.slopes[1]))                      # (their bounds over a box)
         # the domain edges each cell touches: low u, high u, low v, high v
         self.cert_edges = (self.cert_iu == 0, self.cert_iu == nu - 1, self.cert_iv == 0, self.cert_iv == nv - 1)
 
@@ -277,18 +281,20 @@ class PatchClosest:
 
     def _evaluate_grouped(self, u, v, ends):
         """:meth:`evaluate` for parameters (n,) grouped by patch, patch p's at ``ends[p]:ends[p+1]``
-        (:meth:`_group`)."""
+        (:meth:`_group`): the local parameters and their monomials for all patches at once (the
+        patches' origins and scales repeated over their slices), then one matrix product per patch."""
+        counts = np.diff(ends)
+        tu = (u - np.repeat(self.patch_u0, counts)) * np.repeat(self.patch_hu, counts)
+        tv = (v - np.repeat(self.patch_v0, counts)) * np.repeat(self.patch_hv, counts)
+        monomials = self._monomials(tu, tv)
         out = np.empty((18, len(u)))
-        for p in np.flatnonzero(np.diff(ends)):
+        for p in np.flatnonzero(counts):
             at = slice(ends[p], ends[p + 1])
-            tu = (u[at] - self.patch_u0[p]) * self.patch_hu[p]
-            tv = (v[at] - self.patch_v0[p]) * self.patch_hv[p]
-            self._evaluate_patch(p, tu, tv, out[:, at])
+            np.matmul(self.monomial_rows[p], monomials[:, at], out=out[:, at])
         return out
 
-    def _evaluate_patch(self, p, tu, tv, out):
-        """Fill ``out`` (18, n) for local parameters tu, tv (n,) of patch ``p``: the monomials
-        t_u^k t_v^l, then one matrix product (:meth:`_monomial_rows`)."""
+    def _monomials(self, tu, tv):
+        """((p_u+1)(p_v+1), n) the monomials t_u^k t_v^l (k-major) of local parameters tu, tv (n,)."""
         n = len(tu)
         pw_u, pw_v = np.empty((self.pu + 1, 1, n)), np.empty((1, self.pv + 1, n))
         for pw, t, deg in ((pw_u[:, 0], tu, self.pu), (pw_v[0], tv, self.pv)):
@@ -296,8 +302,12 @@ class PatchClosest:
             pw[1] = t
             for k in range(2, deg + 1):
                 np.multiply(pw[k - 1], t, out=pw[k])
-        monomials = (pw_u * pw_v).reshape(-1, n)
-        np.matmul(self.monomial_rows[p], monomials, out=out)
+        return (pw_u * pw_v).reshape(-1, n)
+
+    def _evaluate_patch(self, p, tu, tv, out):
+        """Fill ``out`` (18, n) for local parameters tu, tv (n,) of patch ``p``: the monomials
+        t_u^k t_v^l, then one matrix product (:meth:`_monomial_rows`)."""
+        np.matmul(self.monomial_rows[p], self._monomials(tu, tv), out=out)
 
     def _group(self, u, v, ends=None):
         """Grouping by patch for :meth:`_evaluate_grouped`: ``(None, ends)`` where parameters

@@ -251,3 +251,16 @@ def test_vertex_normals_equal_the_scatter_add_formula(frames):
         ids = np.tile([0, 5, mesh.vertices.shape[1] - 2], (frames, 1))
         np.testing.assert_allclose(fresh._normals_at(np.arange(frames), ids),
                                    got[np.arange(frames)[:, None], ids], rtol=0, atol=1e-15)
+
+
+def test_a_non_finite_point_gets_a_nan_answer_not_an_error():
+    """A NaN query (from a broken upstream input) must not stop the evaluation with scipy's
+    "must be finite": it comes out NaN, and the finite points beside it keep their exact answer."""
+    mesh = sphere()
+    q = np.array([[0.1, 0.2, 2.0], [np.nan, 0.0, 0.0], [np.inf, 0.0, 0.0], [0.3, -0.4, 0.2]])
+    with np.errstate(invalid="ignore"):
+        out = mesh.closest_point(q)
+    assert np.isnan(out["position"][1]).all()
+    finite = [0, 3]
+    got = np.linalg.norm(out["position"][finite] - q[finite], axis=-1)
+    np.testing.assert_allclose(got, brute_distance(mesh, q[finite]), rtol=0, atol=1e-12)

@@ -91,8 +91,12 @@ def test_evaluation_matches_surface_derivatives(make):
     u = np.concatenate([rng.uniform(ulo, uhi, 300), [ulo, uhi, ulo, uhi]])
     v = np.concatenate([rng.uniform(vlo, vhi, 300), [vlo, vlo, vhi, vhi]])
     order = np.argsort(u)                                  # unsorted and sorted (grouped) both work
-    for uu, vv in ((u, v), (u[order], v[order])):
-        e = ncp.PatchClosest(cvs, ku, kv, du, dv).evaluate(uu, vv)
+    search = ncp.PatchClosest(cvs, ku, kv, du, dv)
+    by_patch, ends = search._group(u, v)                    # and Newton's evaluation of rows grouped by patch
+    grouped = np.empty((18, len(u)))
+    grouped[:, by_patch] = search._evaluate_grouped(u[by_patch], v[by_patch], ends)
+    for uu, vv, e in ((u, v, None), (u[order], v[order], None), (u, v, grouped)):
+        e = search.evaluate(uu, vv) if e is None else e
         sd = nb.surface_derivatives(cvs, ku, kv, du, dv, uu, vv, 2)
         for rows, (k, l_) in ((ncp._S, (0, 0)), (ncp._SU, (1, 0)), (ncp._SV, (0, 1)), (ncp._SUU, (2, 0)),
                               (ncp._SUV, (1, 1)), (ncp._SVV, (0, 2))):
