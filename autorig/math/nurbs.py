@@ -37,7 +37,7 @@ zero-length curves): zero vectors stay zero.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from functools import lru_cache
+from functools import cached_property, lru_cache
 from math import comb, perm
 
 import numpy as np
@@ -775,6 +775,12 @@ class ArcLengthTable:
         """Total arc length (...,)."""
         return self.s[..., -1]
 
+    @cached_property
+    def length_buckets(self) -> tuple[np.ndarray, float]:
+        """``(first, per_length)`` of a one-curve table (``s`` (K,)): :func:`_length_buckets`,
+        built by the first inversion of many lengths and kept with the table."""
+        return _length_buckets(self.s, float(self.s[-1]))
+
 
 def _sample_params(knots, degree: int, per_span: int) -> np.ndarray:
     """Span breaks subdivided into ``per_span`` equal pieces: (spans·per_span + 1,), read-only
@@ -1001,11 +1007,21 @@ def _speed_blocks(b1: np.ndarray, planes: np.ndarray) -> np.ndarray:
     return out
 
 
+#: Rows narrower than this are summed by one cumsum in :func:`_running_sum` (measured on 1,024
+#: rows: 1 to 16 columns 10-90x faster than a call per row, 64 columns only 1.3x).
+_CUMSUM_MAX_WIDTH = 32
+
+
 def _running_sum(rows, out: np.ndarray) -> np.ndarray:
     """Cumulative sums of ``rows`` (K, ...) (or K rows that broadcast to ``out``'s) into ``out``
     (K + 1, ...): ``out[0] = 0``, ``out[i + 1] = out[i] + rows[i]``; returns ``out``. One add
-    per row: numpy's cumsum along a short leading axis is ~15x slower on (K, frames) arrays."""
+    per row: numpy's cumsum along a short leading axis is ~15x slower on (K, frames) arrays. Narrow
+    rows (a constant curve's table, one column) are summed by cumsum itself, the same adds in
+    the same order (bit-identical), without one call per row."""
     out[0] = 0.0
+    if isinstance(rows, np.ndarray) and rows.shape[1:] == out.shape[1:] and out[0].size < _CUMSUM_MAX_WIDTH:
+        np.cumsum(rows, axis=0, out=out[1:])
+        return out
     for i, row in enumerate(rows):   # over table pieces or spans, not frames
         np.add(out[i], row, out=out[i + 1])
     return out
@@ -1027,6 +1043,9 @@ def arc_length_table(cvs, knots, degree: int, samples_per_span: int = 16, weight
     animated curve's :func:`span_coefficient_planes`, when already built (C' is read from them).
     On an animated curve, spans whose control points are the same in every frame (a rig
     animating some of the CVs) are integrated once and their pieces copied to every frame.
+    A constant polynomial curve reads |C'| from its spans' |C'|² polynomials, the spans as the
+    columns of one (:func:`_span_column_speeds`: the same local nodes on every span), as the
+    still spans of :class:`FramedArcLength` do; a basis evaluation per node costs ~4x more.
     """
     u = _sample_params(knots, degree, int(samples_per_span))
     cvs = np.asarray(cvs, dtype=np.float64)
@@ -1056,6 +1075,14 @@ def arc_length_table(cvs, knots, degree: int, samples_per_span: int = 16, weight
             pieces[rows] = _GL_W @ on_moving.reshape((-1, len(_GL_W), on_moving.shape[-1]))
             pieces[~rows] = _GL_W @ still.reshape((-1, len(_GL_W), 1))
         knot_speed = _speed_rows(_speed_split(u, kn, d_coef, squares, moving))      # (K, B)
+    elif weights is None and cvs.ndim == 2:
+        # Constant polynomial curve: the spans as the columns of one |C'|² polynomial (pieces in
+        # span order, as u); a sample on a span break reads the next span, as a basis evaluation.
+        kn = _prepare(knots, degree)
+        _check_cv_count(cvs.shape[-2], kn)
+        sums, ends = _span_column_speeds(cvs, kn, slice(None), int(samples_per_span))
+        pieces = sums.T.reshape(-1, 1)                               # (K-1, 1)
+        knot_speed = np.concatenate([ends[:-1].T.ravel(), ends[-1, -1:]])[:, None]
     else:
         g = _speed_at(cvs, knots, degree, nodes, weights).reshape((len(h), len(_GL_W), -1))
         knot_speed = _speed_at(cvs, knots, degree, u, weights)
@@ -1178,6 +1205,39 @@ def _inverse_hermite(sigma, m0, m1, span):
     return sigma + sigma * rest * ((d0 - 1.0) * rest - (d1 - 1.0) * sigma)
 
 
+def _length_buckets(s_table: np.ndarray, total: float) -> tuple[np.ndarray, float]:
+    """Buckets of evenly spaced lengths over a cumulative table ``s_table`` (K,) (non-decreasing
+    from 0 to about ``total``): ``(first (4K + 1,), per_length)``, ``first[b]`` the piece
+    (0..K-2) at or below the length b / per_length (per_length = 4K / total; 0 on a table of no
+    length). A query's bucket starts :func:`_bucket_piece` at most a few pieces short of its own."""
+    n_bucket = 4 * len(s_table)
+    first = np.clip(np.searchsorted(s_table, np.linspace(0.0, total, n_bucket + 1), side="right") - 1,
+                    0, len(s_table) - 2)
+    return first, (n_bucket / total if total > 0.0 else 0.0)
+
+
+def _bucket_piece(s_table: np.ndarray, first: np.ndarray, per_length: float, s: np.ndarray) -> np.ndarray:
+    """The piece of each length ``s`` (n,) (in [0, total]) on ``s_table`` (K,): the last k <= K-2
+    with ``s_table[k] <= s`` (np.searchsorted's, clipped), from its bucket (:func:`_length_buckets`):
+    up to two steps forward, and the few left (a bucket rounded up past s, or many tiny pieces
+    in one bucket near a cusp) by searchsorted. A random query costs a few array passes instead
+    of a cache-missing bisection (~5x faster on 10k queries)."""
+    last = len(s_table) - 2
+    k = first[np.fmin(s * per_length, len(first) - 1).astype(np.intp)]     # (fmin: a NaN length reads the last)
+    off = s_table[k] > s                                                   # rounded up (then k > 0)
+    for _ in range(2):                                                     # over steps, not queries
+        more = s_table[k + 1] <= s
+        more &= k < last
+        if not more.any():
+            break
+        k += more
+    else:
+        off |= (s_table[k + 1] <= s) & (k < last)
+    if off.any():
+        k[off] = np.clip(np.searchsorted(s_table, s[off], side="right") - 1, 0, last)
+    return k
+
+
 def u_at_arc_length(table: ArcLengthTable, s, exact_steps: int = 0) -> np.ndarray:
     """Parameter at arc length ``s`` from the start, (...,) float64.
 
@@ -1196,7 +1256,10 @@ def u_at_arc_length(table: ArcLengthTable, s, exact_steps: int = 0) -> np.ndarra
         return np.full(lead, table.u[0] if len(table.u) else 0.0)
     s = np.clip(np.broadcast_to(s, lead), 0.0, np.broadcast_to(tab_s[..., -1], lead))
     if tab_s.ndim == 1:
-        k = np.clip(np.searchsorted(tab_s, s, side="right") - 1, 0, len(tab_s) - 2)
+        if s.size >= len(tab_s):     # many queries: buckets (built once per table) instead of bisections
+            k = _bucket_piece(tab_s, *table.length_buckets, s)
+        else:
+            k = np.clip(np.searchsorted(tab_s, s, side="right") - 1, 0, len(tab_s) - 2)
         s0, s1 = tab_s[k], tab_s[k + 1]
         v0, v1 = table.speed[k], table.speed[k + 1]
     elif tab_s.ndim == 2 and tab_s.shape[:-1] == lead and table.speed.shape == tab_s.shape and (
@@ -1392,6 +1455,21 @@ def arc_length_at_u(table: ArcLengthTable, u) -> np.ndarray:
             + (-2 * t3 + 3 * t2) * take(tab_s, 1) + (t3 - t2) * h * take(speed, 1))
 
 
+def _span_column_speeds(cvs: np.ndarray, kn: _Knots, spans, per_span: int) -> tuple[np.ndarray, np.ndarray]:
+    """|C'| on the spans ``spans`` (an index array or a slice) of a constant polynomial curve
+    ``cvs`` (n, d), each span cut into ``per_span`` equal pieces: ``(Σ_g w_g |C'|`` over each
+    piece's 5 Gauss–Legendre nodes (per_span, S'), |C'| at the piece ends (per_span + 1, S')).
+    The spans are the columns of one |C'|² polynomial (:func:`_speeds_on_span`), read at the
+    same local nodes on every span: one small product for all of them instead of a basis
+    evaluation per node."""
+    nodes = ((np.arange(per_span)[:, None] + _GL_X) / per_span).ravel()
+    # C' on the spans as the columns of one span polynomial: (d, p, S')
+    coef = np.moveaxis(_derivative_planes(_coordinate_planes(cvs), kn)[..., 0][:, spans], 1, 2)
+    q, scale = _square_coefficients(coef[:, None])
+    sums = _GL_W @ _speeds_on_span(nodes, q[0], scale[0], coef).reshape(per_span, len(_GL_W), -1)
+    return sums, _speeds_on_span(np.arange(per_span + 1) / per_span, q[0], scale[0], coef)
+
+
 @dataclass(frozen=True, eq=False)
 class _StillSpans:
     """The dense arc-length table of the spans of an animated curve that do not move
@@ -1424,11 +1502,7 @@ def _still_spans_table(knot_bytes: bytes, degree: int, moving: bytes, used: byte
     h = 1.0 / sp.inv_h[still]
     per_span = dense_samples_per_span(n_span)
     ends = np.arange(per_span + 1) / per_span
-    nodes = ((np.arange(per_span)[:, None] + _GL_X) / per_span).ravel()
-    # C' on the still spans as the columns of one span polynomial: (d, p, S_still)
-    coef = np.moveaxis(_derivative_planes(_coordinate_planes(cvs), kn)[..., 0][:, still], 1, 2)
-    q, scale = _square_coefficients(coef[:, None])
-    piece = _GL_W @ _speeds_on_span(nodes, q[0], scale[0], coef).reshape(per_span, len(_GL_W), -1)
+    piece, end_speed = _span_column_speeds(cvs, kn, still, per_span)
     piece *= h / per_span                                                               # (per_span, S_still)
     cum = np.zeros((per_span + 1, len(still)))
     np.cumsum(piece, axis=0, out=cum[1:])
@@ -1437,17 +1511,13 @@ def _still_spans_table(knot_bytes: bytes, degree: int, moving: bytes, used: byte
     offset[still] = np.cumsum(cum[-1]) - cum[-1]
     u_all = (sp.breaks[still] + h * ends[:, None]).T.ravel()
     s_all = (cum + offset[still]).T.ravel()
-    v_all = _speeds_on_span(ends, q[0], scale[0], coef).T.ravel()
+    v_all = end_speed.T.ravel()
     width = np.diff(u_all)
     cubic = _hermite_coefficients(s_all[:-1], s_all[1:], v_all[:-1], v_all[1:], width)
-    total = float(length.sum())
-    n_bucket = 4 * len(s_all)
-    first = np.clip(np.searchsorted(s_all, np.linspace(0.0, total, n_bucket + 1), side="right") - 1,
-                    0, len(s_all) - 2)
+    first, per_length = _length_buckets(s_all, float(length.sum()))
     for a in (u_all, s_all, width, offset, length, first) + cubic:
         a.setflags(write=False)
-    return _StillSpans(u_all, s_all, width, cubic, offset, length, first,
-                       n_bucket / total if total > 0.0 else 0.0)
+    return _StillSpans(u_all, s_all, width, cubic, offset, length, first, per_length)
 
 
 #: Pieces per span of the per-frame tables of moving spans in :class:`FramedArcLength`
@@ -1550,15 +1620,7 @@ class FramedArcLength:
         (n,), on the dense table (where the moving spans take no length)."""
         st = self._still
         s = st.offset[span] + np.minimum(np.maximum(local, 0.0), st.length[span])
-        k = st.first[np.minimum((s * st.per_length).astype(np.intp), len(st.first) - 1)]
-        back = (st.s[k] > s) & (k > 0)                   # a bucket rounded up: one piece back
-        k -= back
-        while True:                                      # up to the piece ending past s
-            more = st.s[k + 1] <= s
-            more &= k < len(st.s) - 2
-            if not more.any():
-                break
-            k += more
+        k = _bucket_piece(st.s, st.first, st.per_length, s)
         # dense pieces: the inverse Hermite guess is within ~1e-8 of a piece, one Newton step squares that
         tau = _hermite_newton(st.s[k] - s, *(c[k] for c in st.cubic), iterations=1)
         return st.u[k] + st.width[k] * tau

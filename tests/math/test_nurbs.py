@@ -930,6 +930,102 @@ def test_dense_samples_per_span_spreads_4096_pieces_within_8_to_256():
     assert [nb.dense_samples_per_span(n) for n in (0, 1, 4, 16, 17, 100, 1000)] == [256, 256, 256, 256, 240, 40, 8]
 
 
+def span_arc_length(cvs, knots, degree, u, pieces=500):
+    """∫ |C'| from the domain start to each u (n,) of constant ``cvs``, span by span (a
+    quadrature piece never straddles a break, where |C'| may kink or jump): 8-point
+    Gauss–Legendre on ``pieces`` equal pieces of each whole span and of [break, u], |C'|
+    from the basis derivatives."""
+    breaks = nb.span_breaks(knots, degree)
+    x, w = np.polynomial.legendre.leggauss(8)
+    t = ((np.arange(pieces)[:, None] + 0.5 * (x + 1.0)) / pieces).ravel()
+    w = np.tile(w, pieces) / (2.0 * pieces)
+    a, b = breaks[:-1], breaks[1:]
+    speed = lambda at: np.linalg.norm(nb.curve_derivative(cvs, knots, degree, at), axis=-1)   # noqa: E731
+    whole = np.r_[0.0, np.cumsum(speed(a[:, None] + (b - a)[:, None] * t) @ w * (b - a))]
+    u = np.asarray(u, float)
+    k = np.clip(np.searchsorted(breaks, u, side="right") - 1, 0, len(a) - 1)
+    part = speed(np.minimum(a[k, None] + (u - a[k])[:, None] * t, np.nextafter(b[k], -np.inf)[:, None])) @ w
+    return whole[k] + part * (u - a[k])
+
+
+@pytest.mark.parametrize("degree, knots", [(1, None), (2, None), (3, None), (5, None),
+                                           (2, [0, 0, 1, 1, 2, 3, 4, 4]),        # C0 break at u = 1
+                                           (3, [0, 0, 0, 1, 1, 1, 2, 3, 3, 3])])  # C0 break at u = 1
+def test_constant_curve_table_matches_the_basis_matrix_table(degree, knots):
+    """A constant curve's dense table (its spans as the columns of one |C'|² polynomial) equals
+    the same curve's table as a batch of one, which evaluates |C'| from the basis matrix: the
+    lengths to rounding, |C'| at the samples (on a break: the span starting there) too, at a
+    cusp (three coincident CVs: the cancellation fallback) as well."""
+    rng = np.random.default_rng(9)
+    n = len(knots) - degree + 1 if knots is not None else 7
+    cvs, kn = _animated_curves(rng, 2, n, degree, knots)
+    cusp = cvs[1]
+    cusp[2:5] = cusp[3]
+    per_span = nb.dense_samples_per_span(nb.span_count(kn, degree))
+    for curve in (cvs[0], cusp):
+        table = nb.arc_length_table(curve, kn, degree, per_span)
+        basis = nb.arc_length_table(curve[None], kn, degree, per_span)    # (1, K): the basis path
+        assert table.s.shape == table.speed.shape == table.u.shape
+        np.testing.assert_allclose(table.s, basis.s[0], rtol=0, atol=1e-13 * basis.length[0])
+        np.testing.assert_allclose(table.speed, basis.speed[0], rtol=0, atol=1e-12 * basis.speed.max())
+        every = np.r_[0:len(table.u):37, len(table.u) - 1]
+        np.testing.assert_allclose(table.s[every], span_arc_length(curve, kn, degree, table.u[every]), rtol=0,
+                                   atol=1e-12 * basis.length[0])
+
+
+@pytest.mark.parametrize("degree", [2, 3, 5])
+def test_dense_constant_table_inverts_within_1e9_of_the_length(degree):
+    """The dense table's inversion (what a motionPath in fractionMode reads on a constant
+    curve, NurbsCurveData.arc_length_table's promise): the arc length to the result, by an
+    independent dense quadrature, is within 1e-9 of the length of the asked fraction, on a
+    badly parameterised curve (control points 40x closer in some places than in others)."""
+    rng = np.random.default_rng(10 + degree)
+    steps = np.array([0.05, 2.0, 0.05, 0.1, 2.0, 1.0, 0.05, 1.5])
+    cvs = np.c_[np.r_[0, np.cumsum(steps)], rng.normal(scale=0.5, size=(9, 2))]
+    kn = nb.uniform_maya_knots(9, degree)
+    table = nb.arc_length_table(cvs, kn, degree, nb.dense_samples_per_span(nb.span_count(kn, degree)))
+    f = np.r_[0.0, 1.0, rng.uniform(0, 1, 60)]
+    u = nb.u_at_fraction(table, f)
+    s = span_arc_length(cvs, kn, degree, np.r_[u, nb.knot_domain(kn, degree)[1]])
+    assert np.max(np.abs(s[:-1] / s[-1] - f)) < 1e-9
+
+
+def test_bucket_piece_is_the_searchsorted_piece():
+    """The bucket lookup finds np.searchsorted's piece (the last k <= K-2 with s[k] <= query) on
+    tables with even pieces, zero-length runs (a cusp) and hundreds of tiny pieces in one bucket
+    (the searchsorted fallback), for queries on, just beside and between the table's values and
+    on and just below the buckets' edges (where a bucket may round up)."""
+    rng = np.random.default_rng(12)
+    tables = [np.r_[0.0, np.cumsum(rng.uniform(0.5, 1.5, 300))],
+              np.r_[0.0, np.cumsum(np.r_[rng.uniform(0, 1, 100), np.zeros(50), rng.uniform(0, 1, 100)])],
+              np.r_[0.0, np.cumsum(np.r_[np.ones(100), np.full(500, 1e-9), np.ones(100)])],
+              np.zeros(9)]
+    # piece ends exactly on bucket edges: a query one ulp below one can round up into the next bucket
+    edges = np.linspace(0.0, 37.3, 4 * 200 + 1)
+    tables.append(np.r_[0.0, np.sort(rng.choice(edges[1:-1], 198, replace=False)), 37.3])
+    first, per_length = nb._length_buckets(tables[-1], 37.3)
+    below = np.nextafter(tables[-1][1:], -np.inf)
+    assert np.any(tables[-1][first[(below * per_length).astype(np.intp)]] > below)     # it does round up
+    for tab in tables:
+        edges = np.linspace(0.0, tab[-1], 4 * len(tab) + 1)                 # the buckets' own edges
+        q = np.r_[tab, np.nextafter(tab, -np.inf), np.nextafter(tab, np.inf), rng.uniform(0, tab[-1], 3000),
+                  edges, np.nextafter(edges, -np.inf)]
+        q = np.clip(q, 0.0, tab[-1])
+        want = np.clip(np.searchsorted(tab, q, side="right") - 1, 0, len(tab) - 2)
+        assert np.array_equal(nb._bucket_piece(tab, *nb._length_buckets(tab, tab[-1]), q), want)
+
+
+def test_running_sum_adds_row_by_row_in_order():
+    """Narrow rows (one cumsum) and wide ones (an add per row) give exactly the row-by-row sums."""
+    rng = np.random.default_rng(11)
+    for width in ((), (1,), (5,), (64,)):
+        rows = rng.uniform(0, 1, (300,) + width) * 10.0 ** rng.integers(-8, 8, (300,) + width)
+        want = np.zeros((301,) + width)
+        for i in range(300):
+            want[i + 1] = want[i] + rows[i]
+        assert np.array_equal(nb._running_sum(rows, np.empty((301,) + width)), want)
+
+
 def test_framed_arc_length_of_a_point_is_finite():
     cvs = np.zeros((5, 4, 3))
     cvs[:, :] = [1.0, 2.0, 3.0]
