@@ -329,8 +329,8 @@ class NurbsSurfaceData:
 
     def closest_point_coherent(self, points, stride: int = 16, partials: bool = False):
         """:meth:`closest_point` for a batch of consecutive frames whose queries move smoothly
-        (a joint riding the surface): every ``stride``-th frame gets the global search, and
-        every frame starts Newton from those results interpolated in time. The result is the
+        (a joint riding the surface): every ``stride``-th frame and the last get the global
+        search, and every frame starts Newton from those results interpolated in time. The result is the
         same as the global search's (never farther: doubtful frames fall back to it), only
         cheaper. Without a frame axis of at least ``2·stride`` frames, or when the solved frames'
         parameters jump about (median step over 5% of the domain: not a smooth motion), the
@@ -356,12 +356,15 @@ class NurbsSurfaceData:
             return sub.closest_point(q[frames] if q.ndim == 2 else q, partials=partials)
 
         solved = np.arange(0, lead[0], stride)
+        tail = solved[-1] < lead[0] - 1          # the last frame solved too: the frames after the
+        if tail:                                 # last stride then start between two answers
+            solved = np.append(solved, lead[0] - 1)
         first = global_search(solved)
         u_s, v_s = np.broadcast_to(first[0], solved.shape), np.broadcast_to(first[1], solved.shape)
         (ulo, uhi), (vlo, vhi) = self.domain_u, self.domain_v
         jump = np.abs(np.diff(u_s)) / (uhi - ulo) + np.abs(np.diff(v_s)) / (vhi - vlo)
         if np.median(jump) > 0.05:      # not coherent (queries jump about): warm starts would not help,
-            others = np.flatnonzero(np.arange(lead[0]) % stride)     # so the global search for the rest
+            others = np.flatnonzero(~np.isin(np.arange(lead[0]), solved))   # so the global search for the rest
             out = []
             for part, rest in zip(first, global_search(others)):
                 whole = np.empty(lead + part.shape[1:])
@@ -370,8 +373,15 @@ class NurbsSurfaceData:
             return tuple(out)
         # Catmull–Rom in time between the solved frames (error ~stride³): a smooth rider's guess
         # is then usually within Newton's tolerance already (one evaluation per frame)
-        guess = nurbs.interpolate_strided(u_s, stride, lead[0]), nurbs.interpolate_strided(v_s, stride, lead[0])
-        return self.closest_point(q, guess=guess, partials=partials)
+        def warm(samples):
+            regular = samples[:-1] if tail else samples
+            guess = nurbs.interpolate_strided(regular, stride, lead[0])
+            if tail:                             # after the last stride: linear to the last frame
+                k = solved[-2]
+                t = (np.arange(k, lead[0]) - k) / (lead[0] - 1 - k)
+                guess[k:] = samples[-2] + t * (samples[-1] - samples[-2])
+            return guess
+        return self.closest_point(q, guess=(warm(u_s), warm(v_s)), partials=partials)
 
     def transformed(self, matrix) -> "NurbsSurfaceData":
         m = np.asarray(matrix, dtype=np.float64)

@@ -17,6 +17,9 @@ distance: cells whose bound comes no nearer than the result cannot hold a closer
    of the curves, on which F is convex: F''/2 >= 0 from Bézier bounds on |S_v|², S_vv, |D|²,
    D_v and D·S_v with |r| bounded on the cell (a per-cell reach, then a sharper per-query
    floor). A converged local minimum is then the only minimum of that run, hence global.
+   Before any solve, the nearest mid segment's distance (an upper bound) gives such a run for
+   most queries by the reach alone: Newton kept inside it needs no certificate after it
+   (:meth:`RuledClosest.cell_search_all`); the others get Newton from the nearest cell's middle.
 2. Otherwise every near cell gets Newton kept inside it: its minimum is exact where F is
    convex on it, and F >= F(v*) − |m|·h² (m the floor of F''/2, h the width) rules out a
    non-convex one whose bound stays above the best; on 4 and 16 times finer cells if need be.
@@ -24,8 +27,9 @@ distance: cells whose bound comes no nearer than the result cannot hold a closer
 Queries neither settles (F nearly flat at its minimum: a query near the centre of curvature)
 get the general 2-D search of :mod:`autorig.math.nurbs` (its result kept where closer).
 
-A voxel grid (:class:`_Voxels`, built once per surface for the first batch of thousands of
-queries; the surface's share of the work, :class:`_RuledShape`, is cached by content) does
+A voxel grid (:class:`_Voxels`, built once per surface for the first batch big enough to pay
+for it within itself, ``_GRID_QUERIES``: more than a bake's chunk, so bakes take the cell search;
+the surface's share of the work, :class:`_RuledShape`, is cached by content) does
 the certificate's work ahead of the queries: for each voxel, the run of cells that can hold
 the closest point of any query in it and whether F is convex there for all of them. A query in
 such a settled voxel gets bracketed Newton inside that run from the voxel's first-order model
@@ -49,7 +53,14 @@ from autorig.math.nurbs_search import SurfaceSearch, _bezier_rows, on_surface_to
 __all__ = ["ruled_direction", "RuledClosest", "solve_ruled"]
 
 _EPS = 1e-300
-_GRID_QUERIES = 2048        # the batch size that builds a surface's voxel grid (see _RuledShape.voxels)
+# The batch size that builds and takes a surface's voxel grid (see _RuledShape.voxels): the
+# grid's build must pay for itself within the batch. Measured (CPU, 10k-16k queries): on the
+# bench ribbon the build takes 60-75 ms and saves 0.6-0.7 µs per query near the surface,
+# 0.85-0.9 in a box around it (break-even 88k-110k queries); on the U-shaped trough 54 ms for
+# 0.6-0.9 µs (61k-88k); on the 14-span ribbon 208 ms for 1.3-1.5 µs (141k-159k); only where the
+# cell search often needs finer cells (a ribbon with a C⁰ kink: 30 ms, 2.6-7 µs) sooner. A bake
+# evaluates its clip in chunks of at most 16,384 frames, so bakes take the cell search.
+_GRID_QUERIES = 1 << 17
 _CANDIDATES = 4            # a voxel with more candidate intervals is left to the cell search (see _Voxels._candidates)
 _ONE_HOT_COLUMNS = 32       # evaluation as one product up to this many span coefficients (see RuledClosest.evaluate)
 _BLOCK = 1 << 15            # entries of a (queries, cells) block that stays in cache (see RuledClosest._mid_distance)
@@ -410,7 +421,7 @@ class _RuledShape:
 
     def voxels(self, queries: int) -> _Voxels | None:
         """The voxel grid for a batch of at least ``_GRID_QUERIES`` queries (it pays for itself
-        over thousands of queries; built for the first such batch, then kept); None for a smaller
+        within such a batch; built for the first one, then kept); None for a smaller
         batch, whether or not the grid exists. The grid's route and the cell search's agree only
         to the Newton tolerance, so which one a query takes depends on its own batch alone,
         never on what the process solved before (the same inputs give the same bits)."""
@@ -630,7 +641,7 @@ class RuledClosest:
         pos = out[R] + np.take(self.qt, rows, axis=1)
         return out[T], out[V], pos.T, out[F], converged, out[D].T, out[SV].T
 
-    def settle(self, rows, v0, lo, hi, spans=None):
+    def settle(self, rows, v0, lo, hi, spans=None, at=None):
         """Newton for queries ``rows`` whose F is convex on their intervals [lo, hi] (n,) each,
         which hold their global minima (a settled voxel's run): from v0 (n,), every step kept
         inside the bracket [lo, hi] that F' narrows (a step that leaves it goes to the bracket's
@@ -639,8 +650,9 @@ class RuledClosest:
         the second-order Taylor expansion as in :meth:`newton`. Until half the rows are done
         the done ones wait where they are (evaluated again: cheaper than copying the others
         out). ``spans``: [lo, hi]'s first and last spans if at hand (see
-        :meth:`_RuledShape.interval_spans`). Returns as :meth:`newton` (``converged`` False
-        where 30 steps did not do)."""
+        :meth:`_RuledShape.interval_spans`); ``at`` = (level, cells (n,)): v0 are those cells'
+        middles, inside [lo, hi] (their values are at hand, as in :meth:`newton`). Returns as
+        :meth:`newton` (``converged`` False where 30 steps did not do)."""
         span = self.vhi - self.vlo
         # (next to the surface the Taylor step's t, linear in dv, errs by ~dv² relative to a
         # distance near 0: there only steps below 1e-7 of the domain)
@@ -661,7 +673,7 @@ class RuledClosest:
         hi_seen = np.zeros(n, dtype=bool)
         last_it = self.iterations - 1
         for it in range(self.iterations):
-            s = self._state(None, v, qt=qt, spans=spans)
+            s = self._state(None, v, at if it == 0 else None, qt=qt, spans=spans)
             g, h = s[self._G], s[self._H]
             # the bracket: F' > 0 puts the minimum left of v, F' < 0 right of it
             right, left = g > 0.0, g < 0.0
@@ -670,12 +682,14 @@ class RuledClosest:
             np.copyto(lo, v, where=left)
             hi_seen |= right
             cand = v - g / np.where(h > 0.0, h, np.inf)
+            # (a stationary point: no step; also where Newton's step rounds to nothing, e.g. F
+            # quadratic on a polyline's span, when v itself just became the bracket's end)
+            flat = (g == 0.0) | ((cand == v) & (h > 0.0))
             inside = (cand > lo) & (cand < hi) & (h > 0.0)
             if not inside.all():        # out of the bracket: onto an end F' was not seen at, else halfway
                 end = np.where(right, lo, hi)
                 seen = np.where(right, lo_seen, hi_seen)
                 cand = np.where(inside, cand, np.where(seen, 0.5 * (v + end), end))
-            flat = g == 0.0                      # (a stationary point: no step)
             if flat.any():
                 cand = np.where(flat, v, cand)
                 inside |= flat
@@ -836,15 +850,17 @@ class RuledClosest:
         b = level.breaks
         return np.minimum(np.maximum(np.searchsorted(b, v, side="right") - 1, 0), len(b) - 2)
 
-    def certify(self, rows, v, f, converged):
+    def certify(self, rows, v, f, converged, low=None):
         """(n,) bool: the results (v, F = dist²) of queries ``rows`` are global minima (see the
-        module docstring); on-surface results (F ~ 0) always are."""
+        module docstring); on-surface results (F ~ 0) always are. ``low`` (n, C): the rows' mid
+        distances' bounds (:meth:`_mid_distance`) if at hand."""
         ok = f <= self.on_surface2
         check = np.flatnonzero(converged & ~ok)
         if not len(check):
             return ok
         r = rows[check]
-        low = self._mid_distance(rows) if len(rows) == len(self.q) else self._mid_distance(r)
+        if low is None:
+            low = self._mid_distance(rows) if len(rows) == len(self.q) else self._mid_distance(r)
         if len(check) < len(low):
             low = low[check]
         rho, reach = self.cells.rho, self.cells.reach                         # (C,)
@@ -925,11 +941,64 @@ class RuledClosest:
         return at, pair, first, which
 
     def cell_search_all(self, rows):
-        """Newton from the middle of the cell whose mid segment comes nearest, for queries
-        ``rows``, then the certificate and the cell searches: as :meth:`global_search`."""
-        best = np.argmin(self._mid_distance(rows), axis=1)
+        """The global minimum for queries ``rows`` without the voxel grid: where the coarse cells
+        that may hold it (:meth:`_convex_runs`) form a run on which F is convex, Newton kept
+        inside that run (:meth:`settle`, no certificate after it); elsewhere (and where that
+        does not converge) Newton from the middle of the cell whose mid segment comes nearest,
+        then the certificate and the cell searches. Returns as :meth:`global_search`."""
+        low = self._mid_distance(rows)
+        best = np.argmin(low, axis=1)
+        first, last, run = self._convex_runs(rows, low)
+        k = np.flatnonzero(run)
+        if len(k) == len(rows):
+            out = list(self.settle(rows, self.cells.mids[best], self.cells.breaks[first],
+                                   self.cells.breaks[last + 1], at=(self.cells, best)))
+        elif not len(k):
+            return self._descend_and_certify(rows, best, low)
+        else:
+            out = [np.empty(len(rows)), np.empty(len(rows)), np.empty((len(rows), 3)), np.empty(len(rows)),
+                   np.zeros(len(rows), dtype=bool), np.empty((len(rows), 3)), np.empty((len(rows), 3))]
+            for x, y in zip(out, self.settle(rows[k], self.cells.mids[best[k]], self.cells.breaks[first[k]],
+                                             self.cells.breaks[last[k] + 1], at=(self.cells, best[k]))):
+                x[k] = y
+        rest = np.flatnonzero(~out[4])                 # (not in a convex run, or not converged)
+        if len(rest):
+            for x, y in zip(out, self._descend_and_certify(rows[rest], best[rest], low[rest])):
+                x[rest] = y
+        return tuple(out)
+
+    def _convex_runs(self, rows, low):
+        """The runs of coarse cells that hold the closest points of queries ``rows``, given their
+        mid distances' lower bounds ``low`` (n, C) (:meth:`_mid_distance`): (first, last (n,)
+        the runs' cells, convex (n,) bool). Every cell whose bound ``low − ρ`` comes below the
+        nearest mid segment's distance (a ruling of the surface: an upper bound, + pad) may hold
+        the closest point; ``convex`` where those cells, with the ones between, lie in one C¹
+        piece and F is convex on each for the query by the residual bound (the reach test of
+        :meth:`certify`; the curvature floor, ~0.3 µs per cell, is left to the certificate, on
+        its sharper set of cells), so that the minimum of F over the run is global."""
+        cells = self.cells
+        upper = low.min(axis=1) + self.pad
+        near = low - cells.rho < upper[:, None]
+        c = near.shape[1]
+        first = np.argmax(near, axis=1)
+        last = c - 1 - np.argmax(near[:, ::-1], axis=1)
+        convex = cells.piece[first] == cells.piece[last]
+        k = np.flatnonzero(convex)
+        if len(k):
+            length = last[k] - first[k] + 1
+            start = np.cumsum(length) - length
+            pair = np.repeat(np.arange(len(k)), length)                          # (P,) into k
+            cell = first[k][pair] + np.arange(len(pair)) - start[pair]
+            ok = low[k[pair], cell] * (1.0 + 1e-12) + self.pad + cells.rho[cell] < cells.reach[cell]
+            convex[k] = np.logical_and.reduceat(ok, start)
+        return first, last, convex
+
+    def _descend_and_certify(self, rows, best, low):
+        """Newton from the middles of cells ``best`` (n,) for queries ``rows``, then the
+        certificate (``low`` (n, C) their mid distances' bounds) and, for what it leaves open,
+        the cell searches, coarse to fine. Returns as :meth:`global_search`."""
         out = self.newton(rows, self.cells.mids[best], at=(self.cells, best))
-        out = list(out[:4]) + [self.certify(rows, out[1], out[3], out[4])] + list(out[5:])
+        out = list(out[:4]) + [self.certify(rows, out[1], out[3], out[4], low)] + list(out[5:])
         for times in (1, 4, 16):                       # the cell searches, coarse to fine
             redo = np.flatnonzero(~out[4])
             level = self.cells if times == 1 else self.finer(times)

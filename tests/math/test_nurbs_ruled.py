@@ -214,6 +214,25 @@ def test_far_from_the_origin_the_answer_moves_with_the_surface():
 
 # ---- the voxel grid (batches of at least nc._GRID_QUERIES queries)
 
+@pytest.fixture
+def grid_batches(monkeypatch):
+    """Batches of 2,048 queries take the voxel grid (the library's threshold, sized for the
+    grid to pay for itself within one batch, is too big for tests)."""
+    monkeypatch.setattr(nc, "_GRID_QUERIES", 2048)
+
+
+def test_a_bake_chunk_takes_the_cell_search():
+    """The grid is built only for a batch that pays for it within itself: a bake's chunk (at
+    most 16,384 frames) neither builds nor takes it, and a batch of the threshold's size does."""
+    cvs, ku, kv, du, dv = _ribbon()
+    cvs = cvs + np.array([0.0, 0.0, 2e-3])         # a surface no other test has cached
+    shape = nc._ruled_shape(cvs, ku, kv, dv)
+    assert nc._GRID_QUERIES > 16384
+    q = np.random.default_rng(3).uniform([-0.5, -1.0, -1.0], [6.5, 1.0, 1.0], size=(16384, 3))
+    nb.closest_point_on_surface(cvs, ku, kv, du, dv, q)
+    assert shape._voxels is None and shape.voxels(16384) is None
+    assert shape.voxels(nc._GRID_QUERIES) is not None
+
 def _coinciding():
     """Both rows the same curve (D = 0 everywhere: the strip is a curve, t is free)."""
     s = _spine()
@@ -272,6 +291,7 @@ def _grid_queries(make, rng, n=3000):
 
 
 @pytest.mark.parametrize("make", GRID_SURFACES)
+@pytest.mark.usefixtures("grid_batches")
 def test_grid_search_vs_brute_force_and_the_cell_search(make):
     """A big batch (it takes the voxel grid): never farther than a dense brute force, the same
     distance as the cell search without the grid (to roundoff), on-surface queries on it, and
@@ -328,6 +348,7 @@ def test_settled_voxels_hold_the_minimum_on_a_convex_run(make):
     assert np.all(second[inner] >= -1e-13 * (1.0 + fv[:, 1:-1][inner]))
 
 
+@pytest.mark.usefixtures("grid_batches")
 def test_the_grid_and_the_cell_search_give_the_same_points():
     """On the biped's ribbon (whose minima are unique for these queries) the voxel path and the
     cell path agree to 1e-9 in (t, v) and 1e-12 in the distance; a small batch (no grid) and a
@@ -346,6 +367,7 @@ def test_the_grid_and_the_cell_search_give_the_same_points():
     np.testing.assert_allclose(part[3], grid[3][:500], atol=1e-12)
 
 
+@pytest.mark.usefixtures("grid_batches")
 def test_the_surface_cache_follows_the_content():
     """The per-surface share is cached by content: an equal copy reuses it, and changing the
     CVs in place (the same array object) gives the new surface's answer, not the old one's."""
@@ -384,6 +406,7 @@ def test_evaluate_matches_the_curve_derivatives(make):
     np.testing.assert_allclose(got[:3, :, -1], want[:3, :, -1], atol=1e-11)       # the domain's end
 
 
+@pytest.mark.usefixtures("grid_batches")
 def test_the_long_ribbon_vs_brute_force():
     """The Horner evaluation end to end: a big batch on the 14-span ribbon is never farther
     than a dense brute force and agrees with the cell search."""
@@ -442,6 +465,7 @@ def test_candidate_voxels_hold_the_minimum(make):
 
 
 @pytest.mark.parametrize("make", GRID_SURFACES)
+@pytest.mark.usefixtures("grid_batches")
 def test_queries_in_candidate_voxels_vs_brute_force(make):
     """Queries in voxels with candidates are certified by them (no cell search), never farther
     than a dense brute force, and as near as the cell search (to roundoff)."""
@@ -527,6 +551,7 @@ def test_settle_on_an_interval_ending_at_a_kink():
     np.testing.assert_allclose(r[6], right, atol=1e-9)
 
 
+@pytest.mark.usefixtures("grid_batches")
 def test_a_small_batch_does_not_depend_on_an_earlier_large_one():
     """The voxel grid is cached per surface; a batch too small to build it must not take it when an
     earlier large batch left it behind: the two routes agree only to the Newton tolerance, so the
@@ -542,3 +567,59 @@ def test_a_small_batch_does_not_depend_on_an_earlier_large_one():
     after = nb.closest_point_on_surface(cvs, ku, kv, du, dv, small)
     for b, a in zip(before, after):
         np.testing.assert_array_equal(a, b)
+
+
+def test_settle_stops_where_newton_lands_on_the_minimum():
+    """On the bilinear strip (parallel rows: F is quadratic in v on a span where t is interior)
+    one Newton step from a span's middle lands on the minimum: settle must stop there, not
+    read the rounded-away step as leaving its bracket (it then bisected down to 1e-9 of the
+    domain). Expected: the unconstrained least-squares point of the span's plane, q − P_k ≈
+    (v − k)·(P_k+1 − P_k) + t·D, kept where it is interior in both t and v."""
+    cvs, ku, kv, du, dv = _bilinear()
+    rng = np.random.default_rng(17)
+    q = nb.surface_point(cvs, ku, kv, du, dv, rng.uniform(0.05, 0.95, 3000), rng.uniform(0.05, 3.95, 3000))
+    q = q + rng.normal(scale=0.1, size=q.shape)
+    span = np.floor(nb.closest_point_on_surface(cvs, ku, kv, du, dv, q)[1]).astype(int).clip(0, 3)
+    p, d = cvs[0], cvs[1, 0] - cvs[0, 0]                       # (the rows are parallel: D is constant)
+    e = p[span + 1] - p[span]                                  # (n, 3)
+    m = np.stack([e, np.broadcast_to(d, e.shape)], -1)         # (n, 3, 2)
+    x = np.linalg.solve(np.swapaxes(m, 1, 2) @ m, np.einsum("nki,nk->ni", m, q - p[span])[..., None])[..., 0]
+    keep = (x[:, 0] > 1e-3) & (x[:, 0] < 1 - 1e-3) & (x[:, 1] > 1e-3) & (x[:, 1] < 1 - 1e-3)
+    rows = np.flatnonzero(keep)
+    assert len(rows) > 1000
+    search = nc.RuledClosest(cvs, q, ku, kv, dv)
+    lo = span[rows].astype(float)
+    t, v, pos, f, conv, s_t, s_v = search.settle(rows, lo + 0.5, lo, lo + 1.0)
+    assert conv.all()
+    np.testing.assert_allclose(v, span[rows] + x[rows, 0], atol=1e-12)
+    np.testing.assert_allclose(t, x[rows, 1], atol=1e-12)
+
+
+@pytest.mark.parametrize("make", GRID_SURFACES)
+def test_convex_runs_hold_the_minimum(make):
+    """The runs the cell search settles before any solve (:meth:`RuledClosest._convex_runs`):
+    for queries on, near and around the surface, the dense brute-force minimum of F over the
+    whole domain (exact in t for each v) lies in the run [lo, hi] (or ties it), F sampled
+    densely over the run has no negative second difference, and the search's result there is
+    never farther than the brute force."""
+    cvs, ku, kv, du, dv = make()
+    rng = np.random.default_rng(23)
+    q, _ = _queries(cvs, ku, kv, du, dv, rng, 600)
+    lo_b, hi_b = cvs.reshape(-1, 3).min(0), cvs.reshape(-1, 3).max(0)
+    q = np.concatenate([q, rng.uniform(lo_b - 0.6, hi_b + 0.6, size=(600, 3))])
+    search, rows_cv, knots, degree = _search_of(make, q)
+    everyone = np.arange(len(q))
+    first, last, convex = search._convex_runs(everyone, search._mid_distance(everyone))
+    pick = np.flatnonzero(convex)
+    assert len(pick) >= 100                             # (on the collapsed lens ~200 of 1,200)
+    lo, hi = search.cells.breaks[first[pick]], search.cells.breaks[last[pick] + 1]
+    lo_d, hi_d = nb.knot_domain(knots, degree)
+    vs = np.linspace(lo_d, hi_d, 8001)
+    fv = _f_along(rows_cv, knots, degree, q[pick], vs)
+    in_run = (vs[None] >= lo[:, None]) & (vs[None] <= hi[:, None])
+    assert np.all(np.where(in_run, fv, np.inf).min(axis=1) <= fv.min(axis=1) + 1e-12)
+    second = fv[:, 2:] - 2 * fv[:, 1:-1] + fv[:, :-2]
+    inner = in_run[:, 2:] & in_run[:, :-2]
+    assert np.all(second[inner] >= -1e-13 * (1.0 + fv[:, 1:-1][inner]))
+    f = search.cell_search_all(everyone)[3]
+    assert np.all(np.sqrt(f[pick]) <= _curve_brute(rows_cv, knots, degree, q[pick]) + 1e-12)
