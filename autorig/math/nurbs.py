@@ -752,13 +752,18 @@ class ArcLengthTable:
 
     ``u`` (K,) parameter samples (span breaks subdivided evenly), ``s`` (..., K)
     cumulative length from the start (``s[..., 0] = 0``, ``s[..., -1]`` = total),
-    ``speed`` (..., K) = |C'(u)| at the samples (slopes for the Hermite inversion).
+    ``speed`` (..., K) = |C'(u)| at the samples (on a span break: the span starting there,
+    as :func:`curve_derivative` reads it), ``end_speed`` (..., K-1) = |C'| at each piece's end
+    on the piece's own span (the left limit): the Hermite slopes of piece k are ``speed[k]``
+    and ``end_speed[k]``. They differ from ``speed[..., 1:]`` only on C⁰ breaks, where C'
+    jumps (:func:`_c0_break_pieces`); elsewhere ``end_speed`` is a view of ``speed``.
     The curve itself is kept so inversions can be polished by Newton's method.
     """
 
     u: np.ndarray
     s: np.ndarray
     speed: np.ndarray
+    end_speed: np.ndarray
     cvs: np.ndarray
     knots: np.ndarray
     degree: int
@@ -1033,6 +1038,17 @@ def dense_samples_per_span(n_span: int) -> int:
     return max(8, min(256, 4096 // max(int(n_span), 1)))
 
 
+def _c0_break_pieces(kn: _Knots, per_span: int) -> np.ndarray:
+    """Indices (J,) of the pieces of a table with ``per_span`` pieces per span that end on a C⁰
+    break: an interior span break whose knot multiplicity is at least the degree (every interior
+    break of a degree-1 curve), where C' may jump, so that |C'| there on the next span (a
+    sample's ``speed``) is not the piece's own end slope."""
+    sp = _span_polys(kn)
+    inner = sp.breaks[1:-1]
+    multiplicity = np.searchsorted(kn.full, inner, side="right") - np.searchsorted(kn.full, inner, side="left")
+    return (np.flatnonzero(multiplicity >= kn.degree) + 1) * per_span - 1
+
+
 def arc_length_table(cvs, knots, degree: int, samples_per_span: int = 16, weights=None,
                      span_planes=None) -> ArcLengthTable:
     """Cumulative arc length at dense parameter samples.
@@ -1046,15 +1062,20 @@ def arc_length_table(cvs, knots, degree: int, samples_per_span: int = 16, weight
     A constant polynomial curve reads |C'| from its spans' |C'|² polynomials, the spans as the
     columns of one (:func:`_span_column_speeds`: the same local nodes on every span), as the
     still spans of :class:`FramedArcLength` do; a basis evaluation per node costs ~4x more.
+    A piece ending on a C⁰ break gets its end slope from its own span (``end_speed``, read just
+    inside it), so the jump of |C'| there does not bend the Hermite piece before the break.
     """
     u = _sample_params(knots, degree, int(samples_per_span))
     cvs = np.asarray(cvs, dtype=np.float64)
     lead = cvs.shape[:-2]
     if len(u) < 2:  # zero-width domain
         z = np.zeros((*lead, len(u)))
-        return ArcLengthTable(u, z, z, cvs, np.asarray(knots, float), int(degree), weights)
+        return ArcLengthTable(u, z, z, z[..., 1:], cvs, np.asarray(knots, float), int(degree), weights)
     h = np.diff(u)                                                  # (K-1,)
     nodes = (u[:-1, None] + h[:, None] * _GL_X).ravel()             # ((K-1)·5,)
+    # pieces ending on a C⁰ break, and their ends just inside them (|C'| on the piece's own span)
+    c0 = _c0_break_pieces(_prepare(knots, degree), int(samples_per_span))
+    c0_ends = np.nextafter(u[c0 + 1], -np.inf)
     d_coef = squares = None
     if weights is None and cvs.ndim == 3 and cvs.shape[0] >= _POLY_SPEED_MIN_BATCH:
         # Animated polynomial curve: |C'|² from per-span polynomials, built once for the
@@ -1075,25 +1096,36 @@ def arc_length_table(cvs, knots, degree: int, samples_per_span: int = 16, weight
             pieces[rows] = _GL_W @ on_moving.reshape((-1, len(_GL_W), on_moving.shape[-1]))
             pieces[~rows] = _GL_W @ still.reshape((-1, len(_GL_W), 1))
         knot_speed = _speed_rows(_speed_split(u, kn, d_coef, squares, moving))      # (K, B)
+        c0_speed = _speed_rows(_speed_split(c0_ends, kn, d_coef, squares, moving)) if len(c0) else None
     elif weights is None and cvs.ndim == 2:
         # Constant polynomial curve: the spans as the columns of one |C'|² polynomial (pieces in
-        # span order, as u); a sample on a span break reads the next span, as a basis evaluation.
+        # span order, as u); a sample on a span break reads the next span, as a basis evaluation,
+        # and a piece's end its own span (t = 1).
         kn = _prepare(knots, degree)
         _check_cv_count(cvs.shape[-2], kn)
         sums, ends = _span_column_speeds(cvs, kn, slice(None), int(samples_per_span))
         pieces = sums.T.reshape(-1, 1)                               # (K-1, 1)
         knot_speed = np.concatenate([ends[:-1].T.ravel(), ends[-1, -1:]])[:, None]
+        c0_speed = ends[-1, (c0 + 1) // int(samples_per_span) - 1, None]
     else:
         g = _speed_at(cvs, knots, degree, nodes, weights).reshape((len(h), len(_GL_W), -1))
         knot_speed = _speed_at(cvs, knots, degree, u, weights)
+        c0_speed = _speed_at(cvs, knots, degree, c0_ends, weights) if len(c0) else None
         pieces = _GL_W @ g                                           # (K-1, B): Σ_g w_g·|C'|, ·h
     pieces *= h[:, None]
     s = _running_sum(pieces, np.empty((len(u), pieces.shape[1])))
+    knot_speed = knot_speed.reshape(len(u), -1)
+    end_speed = knot_speed[1:]
+    if len(c0):
+        end_speed = end_speed.copy()
+        end_speed[c0] = c0_speed.reshape(len(c0), -1)
     # (…, K) views of the samples-first (K, B) arrays (no transposed copies): the animated
     # inversion reads them samples-first (one compare per sample along the frames).
     s = s.T.reshape(lead + (len(u),))
-    speed = knot_speed.reshape(len(u), -1).T.reshape(lead + (len(u),))
-    return ArcLengthTable(u, s, speed, cvs, np.asarray(knots, float), int(degree), weights, d_coef, squares)
+    speed = knot_speed.T.reshape(lead + (len(u),))
+    end_speed = end_speed.T.reshape(lead + (len(u) - 1,))
+    return ArcLengthTable(u, s, speed, end_speed, cvs, np.asarray(knots, float), int(degree), weights,
+                          d_coef, squares)
 
 
 _GL8_X, _GL8_W = np.polynomial.legendre.leggauss(8)
@@ -1261,9 +1293,9 @@ def u_at_arc_length(table: ArcLengthTable, s, exact_steps: int = 0) -> np.ndarra
         else:
             k = np.clip(np.searchsorted(tab_s, s, side="right") - 1, 0, len(tab_s) - 2)
         s0, s1 = tab_s[k], tab_s[k + 1]
-        v0, v1 = table.speed[k], table.speed[k + 1]
+        v0, v1 = table.speed[k], table.end_speed[k]
     elif tab_s.ndim == 2 and tab_s.shape[:-1] == lead and table.speed.shape == tab_s.shape and (
-            tab_s.T.flags.c_contiguous and table.speed.T.flags.c_contiguous):
+            tab_s.T.flags.c_contiguous and table.speed.T.flags.c_contiguous and table.end_speed.T.flags.c_contiguous):
         # One table row per frame, stored samples-first (K, F): k counts the interior samples
         # at or below s, one contiguous compare per sample; flat indices k·F + frame.
         by_sample, n_frames = tab_s.T, tab_s.shape[0]
@@ -1271,20 +1303,23 @@ def u_at_arc_length(table: ArcLengthTable, s, exact_steps: int = 0) -> np.ndarra
         flat = k * n_frames + np.arange(n_frames)
         rows_s, rows_v = by_sample.reshape(-1), table.speed.T.reshape(-1)
         s0, s1 = rows_s[flat], rows_s[flat + n_frames]
-        v0, v1 = rows_v[flat], rows_v[flat + n_frames]
+        v0, v1 = rows_v[flat], table.end_speed.T.reshape(-1)[flat]
     elif tab_s.shape[:-1] == lead and table.speed.shape == tab_s.shape:
         # One table row per query (an animated curve): flat indices into the (…, K) rows.
         k = np.count_nonzero(tab_s[..., 1:-1] <= s[..., None], axis=-1)   # 0..K-2
-        flat = (np.arange(k.size).reshape(lead) * tab_s.shape[-1] + k).reshape(-1)
+        row = np.arange(k.size).reshape(lead)
+        flat = (row * tab_s.shape[-1] + k).reshape(-1)
         rows_s, rows_v = tab_s.reshape(-1), table.speed.reshape(-1)
         s0, s1 = rows_s[flat].reshape(lead), rows_s[flat + 1].reshape(lead)
-        v0, v1 = rows_v[flat].reshape(lead), rows_v[flat + 1].reshape(lead)
+        v0 = rows_v[flat].reshape(lead)
+        v1 = table.end_speed.reshape(-1)[(row * (tab_s.shape[-1] - 1) + k).reshape(-1)].reshape(lead)
     else:
         tab_s = np.broadcast_to(tab_s, (*lead, tab_s.shape[-1]))
         speed = np.broadcast_to(table.speed, tab_s.shape)
+        end_speed = np.broadcast_to(table.end_speed, (*lead, tab_s.shape[-1] - 1))
         k = np.count_nonzero(tab_s[..., 1:-1] <= s[..., None], axis=-1)   # 0..K-2
         take = lambda a, off: np.take_along_axis(a, (k + off)[..., None], axis=-1)[..., 0]  # noqa: E731
-        s0, s1, v0, v1 = take(tab_s, 0), take(tab_s, 1), take(speed, 0), take(speed, 1)
+        s0, s1, v0, v1 = take(tab_s, 0), take(tab_s, 1), take(speed, 0), take(end_speed, 0)
     u0, u1 = table.u[k], table.u[k + 1]
     # Followed by exact steps, the cubic needs solving only to well below the table's own
     # O(h⁴) error (:func:`_hermite_guess`); alone, to convergence.
@@ -1446,13 +1481,14 @@ def arc_length_at_u(table: ArcLengthTable, u) -> np.ndarray:
     k = np.broadcast_to(k, lead)
     tab_s = np.broadcast_to(table.s, (*lead, table.s.shape[-1]))
     speed = np.broadcast_to(table.speed, tab_s.shape)
+    end_speed = np.broadcast_to(table.end_speed, (*lead, tab_s.shape[-1] - 1))
     take = lambda a, off: np.take_along_axis(a, (k + off)[..., None], axis=-1)[..., 0]  # noqa: E731
     u0, u1 = table.u[k], table.u[k + 1]
     h = u1 - u0
     t = (np.broadcast_to(u, lead) - u0) / h
     t2, t3 = t * t, t * t * t
     return ((2 * t3 - 3 * t2 + 1) * take(tab_s, 0) + (t3 - 2 * t2 + t) * h * take(speed, 0)
-            + (-2 * t3 + 3 * t2) * take(tab_s, 1) + (t3 - t2) * h * take(speed, 1))
+            + (-2 * t3 + 3 * t2) * take(tab_s, 1) + (t3 - t2) * h * take(end_speed, 0))
 
 
 def _span_column_speeds(cvs: np.ndarray, kn: _Knots, spans, per_span: int) -> tuple[np.ndarray, np.ndarray]:

@@ -930,17 +930,17 @@ def test_dense_samples_per_span_spreads_4096_pieces_within_8_to_256():
     assert [nb.dense_samples_per_span(n) for n in (0, 1, 4, 16, 17, 100, 1000)] == [256, 256, 256, 256, 240, 40, 8]
 
 
-def span_arc_length(cvs, knots, degree, u, pieces=500):
-    """∫ |C'| from the domain start to each u (n,) of constant ``cvs``, span by span (a
-    quadrature piece never straddles a break, where |C'| may kink or jump): 8-point
-    Gauss–Legendre on ``pieces`` equal pieces of each whole span and of [break, u], |C'|
-    from the basis derivatives."""
+def span_arc_length(cvs, knots, degree, u, pieces=500, weights=None):
+    """∫ |C'| from the domain start to each u (n,) of constant ``cvs`` (``weights``: rational),
+    span by span (a quadrature piece never straddles a break, where |C'| may kink or jump):
+    8-point Gauss–Legendre on ``pieces`` equal pieces of each whole span and of [break, u],
+    |C'| from the basis derivatives."""
     breaks = nb.span_breaks(knots, degree)
     x, w = np.polynomial.legendre.leggauss(8)
     t = ((np.arange(pieces)[:, None] + 0.5 * (x + 1.0)) / pieces).ravel()
     w = np.tile(w, pieces) / (2.0 * pieces)
     a, b = breaks[:-1], breaks[1:]
-    speed = lambda at: np.linalg.norm(nb.curve_derivative(cvs, knots, degree, at), axis=-1)   # noqa: E731
+    speed = lambda at: np.linalg.norm(nb.curve_derivative(cvs, knots, degree, at, 1, weights), axis=-1)  # noqa: E731
     whole = np.r_[0.0, np.cumsum(speed(a[:, None] + (b - a)[:, None] * t) @ w * (b - a))]
     u = np.asarray(u, float)
     k = np.clip(np.searchsorted(breaks, u, side="right") - 1, 0, len(a) - 1)
