@@ -30,6 +30,8 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import time
 
+import autorig.cli  # noqa: F401  (before numpy: the CLI's process settings, as run_all applies them;
+#   run alone without them, first evaluations pay page faults that a bake does not)
 import numpy as np
 
 from autorig.graph import Graph
