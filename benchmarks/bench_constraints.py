@@ -225,7 +225,7 @@ CASES = [
 
 def _time(case, repeats=7) -> float:
     """Best CPU time of the first evaluation of a freshly built graph (nothing cached: the
-    library's process-wide caches are emptied too, :func:`caches.clear_process_caches`).
+    library's process-wide caches are emptied after the build, :func:`caches.clear_process_caches`).
 
     CPU time of this process (``time.process_time``), not wall time: the machine is shared
     and numpy runs these kernels on one thread, so CPU time is the stable figure. The
@@ -235,10 +235,10 @@ def _time(case, repeats=7) -> float:
     """
     best = float("inf")
     for _ in range(repeats):
-        clear_process_caches()
         g = Graph()
         plugs = case(g, _rng())
         plugs = [plugs] if isinstance(plugs, str) else plugs
+        clear_process_caches()
         gc.collect()
         t0 = time.process_time()
         g.evaluate(plugs, chunk_size=FRAMES)

@@ -78,16 +78,24 @@ def _time(g, plugs, inputs, repeats=7) -> tuple[float, float]:
 
 def _time_first(build, repeats=5) -> float:
     """CPU µs per 1000 frames of the first evaluation of a freshly built graph, process-wide
-    caches emptied first (what one bake pays); best of ``repeats``."""
+    caches emptied after building it (what one bake pays); best of ``repeats``."""
     best = np.inf
     for _ in range(repeats):
-        clear_process_caches()
         g, plugs, inputs = build()
+        clear_process_caches()
         gc.collect()
         c0 = time.process_time()
         g.evaluate(plugs, inputs)
         best = min(best, time.process_time() - c0)
     return best * 1000 * 1e6 / FRAMES
+
+
+def _ribbon_data():
+    """The ribbon of :func:`_ribbon` as surface data, from a graph of its own: the rows' queries
+    are made from it, so nothing of the timed graph is evaluated before the timer."""
+    g = Graph()
+    _ribbon(g)
+    return g.get_attr("rib.local")
 
 
 def _rng():
@@ -177,7 +185,7 @@ def cases():
             g.create_node("closestPointOnSurface", "c")
             g.connect("rib.worldSpace", "c.inputSurface")
             if near:   # joints riding the ribbon (normalConstraint use): on it, plus noise
-                surf = g.get_attr("rib.local")
+                surf = _ribbon_data()
                 q = surf.point(rng.uniform(0, 1, FRAMES), rng.uniform(0, 4, FRAMES))
                 q = q + rng.normal(scale=0.05, size=q.shape)
             else:      # anywhere in a box around it, many projecting onto its edges
@@ -192,7 +200,7 @@ def cases():
         _ribbon(g)
         g.create_node("closestPointOnSurface", "c")
         g.connect("rib.worldSpace", "c.inputSurface")
-        surf = g.get_attr("rib.local")
+        surf = _ribbon_data()
         bend = rng.normal(scale=0.2, size=(FRAMES, 3))
         q = surf.point(rng.uniform(0, 1, FRAMES), rng.uniform(0, 4, FRAMES)) + rng.normal(scale=0.05,
                                                                                           size=(FRAMES, 3))
@@ -209,7 +217,7 @@ def cases():
         g.connect("rib.worldSpace", "c.inputSurface")
         t = np.linspace(0, 20 * np.pi, FRAMES)
         bend = 0.3 * np.stack([np.zeros(FRAMES), np.sin(t), np.cos(0.7 * t)], -1)
-        surf = g.get_attr("rib.local")
+        surf = _ribbon_data()
         ends = {"rib.controlPoints[6]": CVS[6] + [0, 0, -0.5] + bend, "rib.controlPoints[13]": CVS[6] + [0, 0, 0.5] + bend}
         from autorig.graph.data import NurbsSurfaceData
         moving = NurbsSurfaceData(np.broadcast_to(surf.cvs, (FRAMES,) + surf.cvs.shape).copy(), surf.knots_u,

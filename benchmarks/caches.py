@@ -7,8 +7,10 @@ import sys
 
 
 def clear_process_caches() -> None:
-    """Empty every ``functools`` cache of the library's modules: the caches that outlive a graph
-    (a ribbon's shape and voxel grid kept by surface content, spline IK's tables by chain size)."""
+    """Empty every cache of the library's modules that has a ``cache_clear`` (the ``functools``
+    caches, and ``ik.cached_for_rest``, which keeps the IK solvers' rest references by rest
+    data): the caches that outlive a graph (e.g. a ribbon's shape and voxel grid, kept by
+    surface content)."""
     for name, module in list(sys.modules.items()):
         if name == "autorig" or name.startswith("autorig."):
             for obj in vars(module).values():

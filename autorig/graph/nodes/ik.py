@@ -490,6 +490,9 @@ def cached_for_rest(chain: Chain, kind: str, build):
     return value
 
 
+cached_for_rest.cache_clear = _REST_CACHE.clear   # as functools caches have it (benchmarks empty them)
+
+
 def constant_rest(chain: Chain) -> bool:
     """True when none of the chain's rest data is animated (so :func:`cached_for_rest` applies)."""
     return (chain.translate.ndim == 2 and chain.joint_orient.ndim == 2 and chain.rotate_axis.ndim == 2
