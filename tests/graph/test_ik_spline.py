@@ -752,6 +752,19 @@ def test_spline_zero_length_rest_bone_on_an_animated_curve(zero_at):
     np.testing.assert_allclose(fast, general, atol=1e-6)     # degrees
 
 
+def _short_on_samples(coef, x, closed):
+    """The truth for a "chord short before x" proof, on 4001 samples of the chord
+    ``Σ coef_m τᵐ`` over [0, x] (``coef_m (3, n)``, None for zero): (L, short (n,) bool).
+    ``closed``: L = 1 and the chord below it on all of [0, x]. Open: the proofs assume x is a
+    crossing, so L = |chord(x)| (x on its sphere) and the chord below it on [0, x)."""
+    s = np.linspace(0.0, 1.0, 4001)[:, None] * x
+    c = sum(cm[:, None, :] * s ** m for m, cm in enumerate(coef) if cm is not None)   # (3, S, n)
+    d2 = np.einsum("ijk,ijk->jk", c, c)
+    if closed:
+        return 1.0, (d2 < 1.0).all(axis=0)
+    return np.sqrt(d2[-1]), (d2[:-1] < d2[-1]).all(axis=0)
+
+
 @pytest.mark.parametrize("closed", [False, True])
 def test_cubic_hull_proof_of_a_short_chord_never_proves_a_crossing_away(closed):
     from autorig.graph.nodes.ik_spline import _short_before_cubic, _square_coefficients
@@ -761,11 +774,8 @@ def test_cubic_hull_proof_of_a_short_chord_never_proves_a_crossing_away(closed):
     b = [None] + [rng.normal(size=(3, n)) * (0.6 if m > 1 else 1.0) for m in (1, 2, 3)]
     E = _square_coefficients(b)
     x = rng.uniform(0.0, 1.5, n)
-    s = np.linspace(0.0, 1.0, 4001)[:, None] * x
-    c = sum(b[m][:, None, :] * s ** m for m in (1, 2, 3))                      # (3, S, n), the chord itself
-    d2 = np.einsum("ijk,ijk->jk", c, c)
-    proved = _short_before_cubic(b[2], E, 1.0, x, closed)
-    truth = (d2 < 1.0).all(axis=0) if closed else (d2[:-1] < 1.0).all(axis=0) | (d2[-1] > 1.0)
+    L, truth = _short_on_samples(b, x, closed)
+    proved = _short_before_cubic(b[2], E, L, x, closed)
     assert not (proved & ~truth).any()
     assert proved.sum() > 0.3 * truth.sum()
 
@@ -892,11 +902,8 @@ def test_span_hull_proof_of_a_short_chord_from_a_point_never_proves_a_crossing_a
     w = [rng.normal(size=(3, n)) * 0.4] + [rng.normal(size=(3, n)) * (0.6 if m > 1 else 1.0) for m in (1, 2, 3)]
     E = _square_coefficients(w)
     x = rng.uniform(0.0, 1.2, n)
-    s = np.linspace(0.0, 1.0, 4001)[:, None] * x
-    c = sum(w[m][:, None, :] * s ** m for m in range(4))                      # (3, S, n)
-    d2 = np.einsum("ijk,ijk->jk", c, c)
-    proved = _short_from_point(w, E, 1.0, x, closed)
-    truth = (d2 < 1.0).all(axis=0) if closed else (d2[:-1] < 1.0).all(axis=0) | (d2[-1] > 1.0)
+    L, truth = _short_on_samples(w, x, closed)
+    proved = _short_from_point(w, E, L, x, closed)
     assert not (proved & ~truth).any()
     assert proved.sum() > 0.3 * truth.sum()
 

@@ -126,24 +126,33 @@ def _frames_search(anim, frames, q, make):
     return ncf.RuledFrames(rows, q, knots, degree, on2), knots, degree, linear
 
 
+def _rows_with_derivatives(make, seed, m):
+    """A search over ``m`` random (frame, v) rows of an animated surface, a tenth of them on span
+    breaks, and the truth for its evaluation: the rows' curve derivatives of A and D = B − A,
+    each (3, m, 3) (orders 0–2), from ``nb.curve_derivatives`` on the rows' own frames."""
+    anim, *_ = _animated(make)
+    rng = np.random.default_rng(seed)
+    frames = rng.integers(0, len(anim), m)
+    search, knots, degree, linear = _frames_search(anim, frames, np.zeros((m, 3)), make)
+    lo, hi = nb.knot_domain(knots, degree)
+    v = rng.uniform(lo, hi, m)
+    breaks = nb.span_breaks(knots, degree)
+    v[:m // 10] = breaks[rng.integers(0, len(breaks), m // 10)]
+    rows = np.moveaxis(anim[frames], linear + 1, 1)                                  # (m, 2, n, 3)
+    a = nb.curve_derivatives(rows[:, 0], knots, degree, v, 2)                        # (3, m, 3)
+    b = nb.curve_derivatives(rows[:, 1], knots, degree, v, 2)
+    return search, v, a, b - a
+
+
 @pytest.mark.parametrize("make", SURFACES)
 def test_frames_evaluate_matches_surface_derivatives(make):
     """A, D = B − A and their first two v-derivatives, per row on its own frame, every row at
     once (slices per span) and a subset (gathered), equal the rows' curve derivatives."""
-    anim, *_ = _animated(make)
-    rng = np.random.default_rng(1)
-    frames = rng.integers(0, len(anim), 200)
-    search, knots, degree, linear = _frames_search(anim, frames, np.zeros((200, 3)), make)
-    lo, hi = nb.knot_domain(knots, degree)
-    v = rng.uniform(lo, hi, 200)
-    v[:20] = nb.span_breaks(knots, degree)[rng.integers(0, len(nb.span_breaks(knots, degree)), 20)]
-    rows = np.moveaxis(anim[frames], linear + 1, 1)                                  # (m, 2, n, 3)
-    a = nb.curve_derivatives(rows[:, 0], knots, degree, v, 2)                        # (3, m, 3)
-    b = nb.curve_derivatives(rows[:, 1], knots, degree, v, 2)
+    search, v, a, d = _rows_with_derivatives(make, seed=1, m=200)
     for sub, at in ((None, slice(None)), (np.arange(0, 200, 3), slice(0, 200, 3))):
         ea, ed = search.evaluate(sub, v[at], 2)
         np.testing.assert_allclose(np.moveaxis(ea, 1, 2), a[:, at], atol=1e-10)
-        np.testing.assert_allclose(np.moveaxis(ed, 1, 2), (b - a)[:, at], atol=1e-10)
+        np.testing.assert_allclose(np.moveaxis(ed, 1, 2), d[:, at], atol=1e-10)
 
 
 @pytest.mark.parametrize("make", SURFACES)
@@ -493,21 +502,12 @@ def test_reach_bounds_match_the_cells(p):
 def test_frames_evaluate_from_coefficients_matches_surface_derivatives(make):
     """The Horner path on kept span coefficients (``at`` = (spans, coefficients), as Newton's
     later steps use) gives the rows' curve derivatives too, as the basis-function path does."""
-    anim, *_ = _animated(make)
-    rng = np.random.default_rng(5)
-    frames = rng.integers(0, len(anim), 150)
-    search, knots, degree, linear = _frames_search(anim, frames, np.zeros((150, 3)), make)
-    lo, hi = nb.knot_domain(knots, degree)
-    v = rng.uniform(lo, hi, 150)
-    v[:15] = nb.span_breaks(knots, degree)[rng.integers(0, len(nb.span_breaks(knots, degree)), 15)]
-    rows = np.moveaxis(anim[frames], linear + 1, 1)
-    a = nb.curve_derivatives(rows[:, 0], knots, degree, v, 2)
-    b = nb.curve_derivatives(rows[:, 1], knots, degree, v, 2)
+    search, v, a, d = _rows_with_derivatives(make, seed=5, m=150)
     for sub, at in ((None, slice(None)), (np.arange(1, 150, 4), slice(1, 150, 4))):
         span = search.span_of(v[at])
         ea, ed = search.evaluate(sub, v[at], 2, (span, search.coefficients(sub, span)))
         np.testing.assert_allclose(np.moveaxis(ea, 1, 2), a[:, at], atol=1e-10)
-        np.testing.assert_allclose(np.moveaxis(ed, 1, 2), (b - a)[:, at], atol=1e-10)
+        np.testing.assert_allclose(np.moveaxis(ed, 1, 2), d[:, at], atol=1e-10)
 
 
 @pytest.mark.parametrize("make", SURFACES)

@@ -798,9 +798,9 @@ def _short_before_cubic(b2, E, L, x, closed: bool = False):
     v += E[3]
     v += E[3]
     v *= x
+    v *= x2                                       # |b₂|²x⁴ + 2E₃x³
     q = E[2] * x2
     v += 4.0 * q
-    v *= x2
     ok = (v < L9) & (q < L9) & (L9 > 0.0)
     if closed:
         ok &= _value(E, x) < L * L
