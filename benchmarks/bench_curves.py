@@ -40,7 +40,15 @@ from caches import clear_process_caches
 
 FRAMES = 10_000
 UNIT = "µs/1000 frames"
-TARGET = "< 500 µs/1000 frames (5 ms per 10,000)"
+NODE_TARGET_US = 500   # issue 3: each node under 5 ms per 10,000 frames
+
+
+def target(nodes: int = 1) -> str:
+    """The row's target: 500 µs per 1,000 frames for each node of the kind it measures (a row
+    timing 5 motionPaths has 5 times one node's budget)."""
+    if nodes == 1:
+        return f"< {NODE_TARGET_US} µs/1000 frames (5 ms per 10,000)"
+    return f"< {nodes * NODE_TARGET_US:,} µs/1000 frames ({nodes} nodes × 5 ms per 10,000)"
 CVS = np.array([[0, 0, 0], [1, 0.5, 0], [2, -0.5, 0.3], [3, 0.4, 0], [4, 0, 0], [5, 1, 0], [6, 0, 0.0]])
 
 
@@ -282,16 +290,24 @@ def cases():
     }
 
 
+# Rows that time several nodes of the kind they measure, and how many (the others time one).
+NODES = {"5 motionPaths fractionMode on, one animated curve (ribbon spine)": 5}
+
+
 def run() -> list[dict]:
+    networks = cases()
+    if not set(NODES) <= set(networks):
+        raise KeyError(f"NODES names rows that do not exist: {sorted(set(NODES) - set(networks))}")
     rows = []
-    for name, build in cases().items():
+    for name, build in networks.items():
         first = _time_first(build)
         g, plugs, inputs = build()
         warm, wall = _time(g, plugs, inputs)
+        goal = target(NODES.get(name, 1))
         rows.append({"benchmark": f"{name}: first evaluation", "value": round(first, 1), "unit": UNIT,
-                     "target": TARGET})
+                     "target": goal})
         rows.append({"benchmark": f"{name}: warm", "value": round(warm, 1), "unit": UNIT,
-                     "target": TARGET, "wall_us": round(wall, 1)})
+                     "target": goal, "wall_us": round(wall, 1)})
     return rows
 
 
