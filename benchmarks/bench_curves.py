@@ -228,10 +228,10 @@ def cases():
         surf = _ribbon_data()
         ends = {"rib.controlPoints[6]": CVS[6] + [0, 0, -0.5] + bend, "rib.controlPoints[13]": CVS[6] + [0, 0, 0.5] + bend}
         from autorig.graph.data import NurbsSurfaceData
-        moving = NurbsSurfaceData(np.broadcast_to(surf.cvs, (FRAMES,) + surf.cvs.shape).copy(), surf.knots_u,
-                                  surf.knots_v, surf.degree_u, surf.degree_v)
-        moving.cvs[:, 0, 6] = ends["rib.controlPoints[6]"]
-        moving.cvs[:, 1, 6] = ends["rib.controlPoints[13]"]
+        cvs = np.broadcast_to(surf.cvs, (FRAMES,) + surf.cvs.shape).copy()
+        cvs[:, 0, 6] = ends["rib.controlPoints[6]"]
+        cvs[:, 1, 6] = ends["rib.controlPoints[13]"]
+        moving = NurbsSurfaceData(cvs, surf.knots_u, surf.knots_v, surf.degree_u, surf.degree_v)
         q = moving.point(0.5, 2.0 + 1.5 * np.sin(0.3 * t))
         return g, ["c.position", "c.parameterU", "c.parameterV"], {"c.inPosition": q, **ends}
 

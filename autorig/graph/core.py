@@ -223,9 +223,9 @@ def _owned_geometry(data: NurbsCurveData | NurbsSurfaceData | MeshData):
     ``data`` (arc-length tables, search grids) comes along: it could be changed as well."""
     arrays = {f.name: _own_copy(getattr(data, f.name)) for f in dataclasses.fields(data)
               if isinstance(getattr(data, f.name), np.ndarray)}
-    owned = dataclasses.replace(data, **arrays)
-    _freeze_arrays(owned)
-    return owned
+    for a in arrays.values():
+        a.setflags(write=False)     # before the object is made, so it keeps them as they are (compact)
+    return dataclasses.replace(data, **arrays)
 
 
 class Graph:
@@ -1033,6 +1033,8 @@ class Graph:
 
     @staticmethod
     def _check_frames(frames: int | None, n: int, plug: str) -> int:
+        if n == 0:   # (no chunk would run, and no node's output shape could be known)
+            raise GraphError(f"{plug} has 0 frames; an animated value needs at least one frame")
         if frames is not None and frames != n:
             raise GraphError(f"{plug} has {n} frames but other animated inputs have {frames}")
         return n

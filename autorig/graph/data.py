@@ -43,6 +43,29 @@ def _form_index(form) -> int:
     return f
 
 
+def _store_read_only(data, names: tuple[str, ...]) -> None:
+    """Replace the array fields ``names`` of ``data`` by read-only views of them (None stays).
+
+    A data object is shared by every reader of the plug that holds it, and what it caches
+    (arc-length tables, search grids) is derived from these arrays: a reader writing into one
+    would change it, and stale every cache, under all the others. Only the view's flag: the
+    array the object was made from, if a caller passed one in, stays the caller's (writable)."""
+    for name in names:
+        a = getattr(data, name)
+        if isinstance(a, np.ndarray) and a.flags.writeable:
+            view = a.view()
+            view.flags.writeable = False
+            object.__setattr__(data, name, view)
+
+
+def _freeze(*arrays) -> None:
+    """Make ``arrays`` (None skipped) read-only in place: a member cached on a data object is
+    computed once and shared by every reader of it, so no reader may change it under the others."""
+    for a in arrays:
+        if isinstance(a, np.ndarray):
+            a.setflags(write=False)
+
+
 def _cvs_frame_slice(data, frames: slice):
     """``data`` (an animated curve or surface) over ``frames``: its cvs, and its weights if they animate too."""
     weights = data.weights
@@ -94,6 +117,7 @@ class NurbsCurveData:
             if np.any(w <= 0):
                 raise GraphError("curve weights must be positive")
             object.__setattr__(self, "weights", w)
+        _store_read_only(self, ("cvs", "knots", "weights"))
 
     @classmethod
     def uniform(cls, cvs, degree: int = 3, form=0, weights=None) -> "NurbsCurveData":
@@ -147,7 +171,9 @@ class NurbsCurveData:
         built once per data object (every reader of it shares them); None otherwise."""
         if self.frames is None or self.weights is not None:
             return None
-        return nurbs.span_coefficient_planes(self.cvs, self.knots, self.degree)
+        planes = nurbs.span_coefficient_planes(self.cvs, self.knots, self.degree)
+        _freeze(planes)
+        return planes
 
     def point(self, u) -> np.ndarray:
         return self.derivatives(u, 0)[0]
@@ -176,10 +202,13 @@ class NurbsCurveData:
         built every frame), whose inversions are finished by exact Newton steps.
         """
         if self.frames is None:
-            return nurbs.arc_length_table(self.cvs, self.knots, self.degree,
-                                          nurbs.dense_samples_per_span(self.spans), self.weights)
-        return nurbs.arc_length_table(self.cvs, self.knots, self.degree, 4, self.weights,
-                                      span_planes=self.span_planes)
+            table = nurbs.arc_length_table(self.cvs, self.knots, self.degree,
+                                           nurbs.dense_samples_per_span(self.spans), self.weights)
+        else:
+            table = nurbs.arc_length_table(self.cvs, self.knots, self.degree, 4, self.weights,
+                                           span_planes=self.span_planes)
+        _freeze(table.u, table.s, table.speed, table.end_speed, table.derivative_planes, *(table.square_planes or ()))
+        return table
 
     @cached_property
     def arc_length(self) -> np.ndarray:
@@ -188,8 +217,11 @@ class NurbsCurveData:
         Read from the arc-length table when something (a motionPath in fractionMode) has
         built it, else integrated directly (cheaper)."""
         if "arc_length_table" in self.__dict__ and self.frames is None:
-            return self.arc_length_table.length
-        return nurbs.arc_length(self.cvs, self.knots, self.degree, self.weights)
+            length = self.arc_length_table.length
+        else:
+            length = nurbs.arc_length(self.cvs, self.knots, self.degree, self.weights)
+        _freeze(length)
+        return length
 
     @cached_property
     def framed_arc_length(self) -> nurbs.FramedArcLength | None:
@@ -197,7 +229,9 @@ class NurbsCurveData:
         per frame (computed once per data object); None for other curves."""
         if self.frames is None or self.weights is not None:
             return None
-        return nurbs.FramedArcLength(self.cvs, self.knots, self.degree, self.span_planes)
+        framed = nurbs.FramedArcLength(self.cvs, self.knots, self.degree, self.span_planes)
+        _freeze(framed.length)
+        return framed
 
     def fraction_to_parameter(self, fraction) -> np.ndarray:
         """0..1 of arc length → parameter (…,); clamped, or wrapped on periodic curves.
@@ -267,6 +301,7 @@ class NurbsSurfaceData:
                 raise GraphError(f"surface weights must be positive with shape (…, {cvs.shape[-3]}, "
                                  f"{cvs.shape[-2]})")
             object.__setattr__(self, "weights", w)
+        _store_read_only(self, ("cvs", "knots_u", "knots_v", "weights"))
 
     @classmethod
     def uniform(cls, cvs, degree_u: int = 3, degree_v: int = 3, form_u=0, form_v=0,
@@ -426,6 +461,7 @@ class MeshData:
             if n.shape[-2:] != v.shape[-2:]:
                 raise GraphError(f"mesh normals must have shape (…, {v.shape[-2]}, 3), got {n.shape}")
             object.__setattr__(self, "normals", n)
+        _store_read_only(self, ("vertices", "faces", "uvs", "normals"))
 
     @property
     def frames(self) -> int | None:
@@ -506,13 +542,16 @@ class MeshData:
         tri = self.vertices[self.faces]                                  # (T, 3, 3)
         centroids = tri.mean(axis=1)
         radii = np.linalg.norm(tri - centroids[:, None], axis=-1).max(axis=1)
+        _freeze(radii)
         return cKDTree(centroids), float(radii.max()), radii
 
     @cached_property
     def _triangles(self) -> np.ndarray:
         """Per-triangle frames and in-plane shapes (19, T) (:func:`autorig.math.triangle_table`;
         constant meshes)."""
-        return triangle_table(*(self.vertices[self.faces[:, k]] for k in range(3)))
+        table = triangle_table(*(self.vertices[self.faces[:, k]] for k in range(3)))
+        _freeze(table)
+        return table
 
     @cached_property
     def _grid(self) -> "_ClosestTriangleGrid":
@@ -523,8 +562,10 @@ class MeshData:
     def _face_corners(self) -> np.ndarray:
         """Per face, per corner k: position, normal and uv in rows ``8k … 8k + 7`` (24, T)
         (constant meshes; rows, so a query's face data comes in one gather)."""
-        return _corner_rows(self.vertices[self.faces], self.vertex_normals[self.faces],
+        rows = _corner_rows(self.vertices[self.faces], self.vertex_normals[self.faces],
                             None if self.uvs is None else self.uvs[self.faces])
+        _freeze(rows)
+        return rows
 
     def closest_point(self, points):
         """Closest point on the mesh to ``points`` (…, 3).
@@ -551,7 +592,7 @@ class MeshData:
         else:
             lead = np.broadcast_shapes(q.shape[:-1], (self.frames,))
             face, bary = self._closest_animated(np.broadcast_to(q, (*lead, 3)))
-            frame = np.repeat(np.arange(self.frames), len(face) // self.frames)[:, None]
+            frame = np.repeat(np.arange(self.frames), int(np.prod(lead[1:])))[:, None]   # points per frame
             ids = self.faces[face]
             corners = _corner_rows(self.vertices[frame, ids], self._normals_at(frame[:, 0], ids),
                                    None if self.uvs is None else self.uvs[ids])
@@ -564,7 +605,9 @@ class MeshData:
         corners = self.faces.ravel()
         order = np.argsort(corners, kind="stable")
         count = np.bincount(corners, minlength=self.vertices.shape[-2])
-        return np.cumsum(count) - count, count, order // 3
+        tables = np.cumsum(count) - count, count, order // 3
+        _freeze(*tables)
+        return tables
 
     def _normals_at(self, frame: np.ndarray, ids: np.ndarray) -> np.ndarray:
         """``vertex_normals[frame, ids]`` (n, k, 3) of an animated mesh for frames (n,) and
@@ -650,7 +693,7 @@ class MeshData:
         in blocks of frames (each block's triangle table measures its points at once).
         Returns (face (n,), barycentric (3, n)) over the points flattened frame-major."""
         frames = q.shape[0]
-        qf = q.reshape(frames, -1, 3)                                    # (F, P, 3)
+        qf = q.reshape(frames, int(np.prod(q.shape[1:-1])), 3)          # (F, P, 3), F = 0 too
         n_pts, n_tri = qf.shape[1], len(self.faces)
         per_block = max(1, 65_536 // max(1, n_tri * n_pts))            # tables of ~10 MB at most
         face = np.empty((frames, n_pts), dtype=np.int64)
@@ -790,8 +833,8 @@ class _ClosestTriangleGrid:
         if not inside.all():
             cell[~inside] = 0
         slot = self.slot[cell]
-        if inside.all() and slot.min() >= 0:          # every cell built already: the usual case
-            return slot
+        if inside.all() and slot.min(initial=0) >= 0:   # every cell built already: the usual case
+            return slot                                  # (initial=0: no points end here too)
         new = ((slot == self.UNSEEN) | (slot == self.SEEN)) & inside
         if new.any():
             cells, uses = np.unique(cell[new], return_counts=True)

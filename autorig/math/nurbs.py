@@ -338,7 +338,7 @@ def _pick_span(powers: np.ndarray, s: np.ndarray, table: np.ndarray) -> np.ndarr
     if n_span <= 16:
         # (m, S·mid·k): powers @ that → (N, S, mid·k), then pick row s.
         mat = np.moveaxis(table, -2, 0).reshape(m, -1)
-        allv = (flat_p @ mat).reshape(len(flat_s) * n_span, -1)
+        allv = (flat_p @ mat).reshape(len(flat_s) * n_span, mat.shape[1] // n_span)   # (sizes: no -1, so 0 parameters work)
         out = np.take(allv, np.arange(len(flat_s)) * n_span + flat_s, axis=0)   # row s of each
     else:
         g = table[flat_s].reshape(len(flat_s), -1, m, k)
@@ -655,7 +655,7 @@ def surface_derivatives(cvs, knots_u, knots_v, degree_u: int, degree_v: int, u, 
     # Contract v first: Q[..., l, i, d] = Σ_j N^(l)_j(v) P_ij, then u: all (k, l) at once.
     # Contract v, then u, as two stacked matrix products (much faster than einsum here).
     q = nv[..., None, :, :] @ local                                 # (..., iu, l, d)
-    flat = q.reshape(q.shape[:-2] + (-1,))                           # (..., iu, l·d)
+    flat = q.reshape(q.shape[:-2] + (q.shape[-2] * q.shape[-1],))   # (..., iu, l·d); sizes, so 0 frames work
     both = (nu @ flat).reshape(flat.shape[:-2] + (order + 1, order + 1, local.shape[-1]))
     if weights is None:
         return np.moveaxis(both, (-3, -2), (0, 1))                 # a view: [k, l] first
@@ -1243,9 +1243,13 @@ def _length_buckets(s_table: np.ndarray, total: float) -> tuple[np.ndarray, floa
     (0..K-2) at or below the length b / per_length (per_length = 4K / total; 0 on a table of no
     length). A query's bucket starts :func:`_bucket_piece` at most a few pieces short of its own."""
     n_bucket = 4 * len(s_table)
-    first = np.clip(np.searchsorted(s_table, np.linspace(0.0, total, n_bucket + 1), side="right") - 1,
-                    0, len(s_table) - 2)
-    return first, (n_bucket / total if total > 0.0 else 0.0)
+    edges = np.linspace(0.0, total, n_bucket + 1)
+    # first[b] + 1 = how many table lengths are <= edge b (searchsorted(s_table, edges, "right")),
+    # counted from each length's first edge at or above it: K searches among the edges instead
+    # of 4K among the lengths (a length above the last edge counts for none)
+    counts = np.bincount(np.searchsorted(edges, s_table, side="left"), minlength=n_bucket + 2)
+    first = np.cumsum(counts[:n_bucket + 1]) - 1
+    return np.minimum(np.maximum(first, 0), len(s_table) - 2), (n_bucket / total if total > 0.0 else 0.0)
 
 
 def _bucket_piece(s_table: np.ndarray, first: np.ndarray, per_length: float, s: np.ndarray) -> np.ndarray:
@@ -1255,16 +1259,17 @@ def _bucket_piece(s_table: np.ndarray, first: np.ndarray, per_length: float, s: 
     in one bucket near a cusp) by searchsorted. A random query costs a few array passes instead
     of a cache-missing bisection (~5x faster on 10k queries)."""
     last = len(s_table) - 2
-    k = first[np.fmin(s * per_length, len(first) - 1).astype(np.intp)]     # (fmin: a NaN length reads the last)
-    off = s_table[k] > s                                                   # rounded up (then k > 0)
+    # (ndarray.take: the same gather as indexing, a third cheaper on these sizes)
+    k = first.take(np.fmin(s * per_length, len(first) - 1).astype(np.intp))   # (fmin: a NaN length reads the last)
+    off = s_table.take(k) > s                                              # rounded up (then k > 0)
     for _ in range(2):                                                     # over steps, not queries
-        more = s_table[k + 1] <= s
+        more = s_table.take(k + 1) <= s
         more &= k < last
         if not more.any():
             break
         k += more
     else:
-        off |= (s_table[k + 1] <= s) & (k < last)
+        off |= (s_table.take(k + 1) <= s) & (k < last)
     if off.any():
         k[off] = np.clip(np.searchsorted(s_table, s[off], side="right") - 1, 0, last)
     return k
@@ -1385,7 +1390,7 @@ def _span_squares(q: np.ndarray, scale: np.ndarray, span: np.ndarray, frame: np.
     n_q, n_frames = q.shape[1], q.shape[2]
     row = span * n_frames + frame                                                # (span, frame) in (S, F)
     base = row + (span * (n_q - 1)) * n_frames                                   # coefficient 0 in q
-    return (q.reshape(-1)[base + (np.arange(n_q) * n_frames)[:, None]], scale.reshape(-1)[row])
+    return q.reshape(-1).take(base + (np.arange(n_q) * n_frames)[:, None]), scale.reshape(-1).take(row)
 
 
 def _span_speed(squares, planes: np.ndarray, span: np.ndarray, frame: np.ndarray, t: np.ndarray) -> np.ndarray:
@@ -1463,7 +1468,7 @@ def _framed_exact_step(own, planes, span, frame, brk, inv_h, u0, u1, s0, s, u, s
     step = (s_u - s) / (speed if ok.all() else np.where(ok, speed, 1.0))
     if not ok.all():
         step[~ok] = 0.0
-    return np.clip(u - step, u0, u1)
+    return np.minimum(np.maximum(u - step, u0), u1)
 
 
 def u_at_fraction(table: ArcLengthTable, fraction, exact_steps: int = 0) -> np.ndarray:
@@ -1638,28 +1643,28 @@ class FramedArcLength:
         # the span of each query: the last whose start lies below it (a zero-length curve: the first)
         span = np.count_nonzero(self._starts[1:-1] < target, axis=0)
         frame = np.arange(n_frames)
-        local = target - self._starts.reshape(-1)[span * n_frames + frame]
-        on_moving = self._moving[span]
+        local = target - self._starts.reshape(-1).take(span * n_frames + frame)
+        on_moving = self._moving.take(span)
         if on_moving.all():
             return self._on_moving(frame, span, local)
         if not on_moving.any():
             return self._on_still(span, local)
         u = np.empty(n_frames)
         still = np.flatnonzero(~on_moving)
-        u[still] = self._on_still(span[still], local[still])
+        u[still] = self._on_still(span.take(still), local.take(still))
         mov = np.flatnonzero(on_moving)
-        u[mov] = self._on_moving(mov, span[mov], local[mov])
+        u[mov] = self._on_moving(mov, span.take(mov), local.take(mov))
         return u
 
     def _on_still(self, span, local):
         """Parameters (n,) at arc length ``local`` (n,) from the start of still span ``span``
         (n,), on the dense table (where the moving spans take no length)."""
         st = self._still
-        s = st.offset[span] + np.minimum(np.maximum(local, 0.0), st.length[span])
+        s = st.offset.take(span) + np.minimum(np.maximum(local, 0.0), st.length.take(span))
         k = _bucket_piece(st.s, st.first, st.per_length, s)
         # dense pieces: the inverse Hermite guess is within ~1e-8 of a piece, one Newton step squares that
-        tau = _hermite_newton(st.s[k] - s, *(c[k] for c in st.cubic), iterations=1)
-        return st.u[k] + st.width[k] * tau
+        tau = _hermite_newton(st.s.take(k) - s, *(c.take(k) for c in st.cubic), iterations=1)
+        return st.u.take(k) + st.width.take(k) * tau
 
     def _on_moving(self, frame, span, local):
         """Parameters (n,) at arc length ``local`` (n,) from the start of moving span ``span``
@@ -1667,19 +1672,19 @@ class FramedArcLength:
         then one exact Newton step (:func:`_framed_exact_step`)."""
         pieces, n_frames = _FRAMED_PIECES, self._frames
         sp = self._sp
-        slot = self._slot[span]
+        slot = self._slot.take(span)
         base = slot * ((pieces + 1) * n_frames) + frame                                 # row 0 of the table
         s_flat = self._local_s.reshape(-1)
-        local = np.clip(local, 0.0, s_flat[base + pieces * n_frames])
+        local = np.minimum(np.maximum(local, 0.0), s_flat.take(base + pieces * n_frames))
         # the piece: the interior ends at or below the query, counted
-        inner = s_flat[base + (np.arange(1, pieces) * n_frames)[:, None]]                # (P-1, n)
+        inner = s_flat.take(base + (np.arange(1, pieces) * n_frames)[:, None])           # (P-1, n)
         piece = np.count_nonzero(inner <= local, axis=0)
         row = base + piece * n_frames
-        s0, s1 = s_flat[row], s_flat[row + n_frames]
+        s0, s1 = s_flat.take(row), s_flat.take(row + n_frames)
         own = _span_squares(*self._squares, slot, frame)
         t0 = piece / pieces
         v0, v1 = _span_speed(own, self._planes, slot, frame, np.stack([t0, t0 + 1.0 / pieces]))
-        brk, inv_h = sp.breaks[span], sp.inv_h[span]
+        brk, inv_h = sp.breaks.take(span), sp.inv_h.take(span)
         width = 1.0 / (pieces * inv_h)
         u0 = brk + t0 / inv_h
         u = u0 + width * _hermite_guess(s0, s1, v0, v1, width, local)
@@ -1879,6 +1884,9 @@ def closest_point_on_surface(cvs, knots_u, knots_v, degree_u: int, degree_v: int
     if weights is not None:
         w0 = np.broadcast_to(weights, cvs.shape[:-1])
         w = w0 if cv.ndim == 3 else np.broadcast_to(w0, lead + w0.shape[-2:]).reshape(cv.shape[:-1])
+    if len(q) == 0:   # an empty batch: nothing to search (the solvers assume at least one query)
+        out = (np.zeros(lead), np.zeros(lead), np.zeros(lead + q.shape[-1:]), np.zeros(lead))
+        return out + (np.zeros(lead + q.shape[-1:]), np.zeros(lead + q.shape[-1:])) if partials else out
     if guess is not None:
         guess = tuple(np.broadcast_to(np.asarray(g, dtype=np.float64), lead).reshape(-1) for g in guess)
     from autorig.math import nurbs_closest, nurbs_closest_frames, nurbs_closest_patch, nurbs_search  # (they import this module)

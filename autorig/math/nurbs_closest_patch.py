@@ -33,7 +33,7 @@ hence the global one: every global minimizer lies in a cell not ruled out (so a 
 result must lie in R_b, and a box with no cell left certifies nothing). The tests are
 exact Bernstein bounds of these polynomials in the cell's parameters (coefficients affine
 in q), the convexity test on cells halved both ways where the whole cell does not settle it
-(up to 3 times). Boxes left open are retried at half the edge, then each query as its own
+(up to 4 times). Boxes left open are retried at half the edge, then each query as its own
 box. A query on the surface (distance within roundoff) is its own certificate. The work
 grows with the boxes the queries occupy (few for a smooth motion), not with their number.
 
@@ -148,8 +148,10 @@ class PatchClosest:
 
     #: cells per span and direction: the start samples, the certificate's
     START_PIECES, CERT_PIECES = 3, 2
-    #: halvings of a certificate cell where the corner test does not settle it whole
-    DEPTH = 3
+    #: halvings of a certificate cell where the corner test does not settle it whole (only the
+    #: pairs still open are halved again, so a deeper level costs little next to a box level,
+    #: whose fixed cost is about a millisecond)
+    DEPTH = 4
     #: box edges tried (half a certificate cell's extent, then halved), before each query's own
     BOX_LEVELS = 2
 
@@ -512,6 +514,7 @@ class PatchClosest:
         n, k = q.shape[1], len(self.sample_u)
         bits = self.sample_bits
         tag = (k - 1 - np.arange(k, dtype=np.int64))[:, None]          # (the last of ties wins)
+        keep = np.int64(~((1 << bits) - 1))                             # (the bits above the tag)
         best = np.empty(n, dtype=np.int64)
         chunk = max(1, (1 << 21) // k)
         for lo in range(0, n, chunk):
@@ -521,8 +524,7 @@ class PatchClosest:
             rows[3] = 1.0
             np.einsum("dn,dn->n", part, part, out=rows[4])
             key = (self.sample_rows @ rows).view(np.int64)              # (K, chunk) |S_k − q|²
-            key >>= bits
-            key <<= bits
+            key &= keep
             key |= tag
             best[lo:lo + chunk] = key.min(axis=0)
         best &= (1 << bits) - 1
@@ -723,13 +725,13 @@ def solve_patch(cv, q, knots_u, knots_v, degree_u: int, degree_v: int, samples_p
     ``iterations`` bounds the Newton steps of both. A surface with a crease (an interior knot
     of multiplicity >= the degree, either way) gets the general search for every query, from
     the guess if given, exactly as a surface this path does not take."""
-    if _creased(knots_u, degree_u) or _creased(knots_v, degree_v):
+    search = PatchClosest(cv, knots_u, knots_v, degree_u, degree_v, iterations)
+    if search.creased:
         n = len(q)
         out = (np.zeros(n), np.zeros(n), np.zeros((n, 3)), np.full(n, np.inf), np.zeros((2, n, 3)))
         _keep_closer_general(out, np.arange(n), cv, q, knots_u, knots_v, degree_u, degree_v, samples_per_span,
                              iterations, guess)
         return out
-    search = PatchClosest(cv, knots_u, knots_v, degree_u, degree_v, iterations)
     if guess is None:
         u, v, e, f, ok = search.search(q)
     else:

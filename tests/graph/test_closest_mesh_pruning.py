@@ -5,6 +5,11 @@ tangent plane of its distance function at the center; candidates that no point o
 can be closest to are dropped when the cell is built. Every bound must hold for every point of
 the cell: sampled densely here (corners and faces of the cube too), on meshes whose cells lie
 on, near and far from the surface.
+
+The true distances come from the textbook's point–triangle closest point (Ericson, *Real-Time
+Collision Detection*, 5.1.5: the Voronoi regions of the three corners, the three edges and the
+face, tested in turn), not from the kernel the search itself uses
+(:func:`autorig.math.triangles.triangle_distance2`, in the triangle's own frame).
 """
 
 from __future__ import annotations
@@ -13,7 +18,6 @@ import numpy as np
 import pytest
 
 from autorig.graph.data import MeshData
-from autorig.math.triangles import triangle_distance2
 
 
 def sphere(subdivisions=2):
@@ -28,11 +32,43 @@ def soup(rng, n_tri=120):
     return MeshData(verts, np.arange(3 * n_tri).reshape(-1, 3))
 
 
-def all_distances(mesh, p):
-    """(n, T) distance of every point to every triangle (the kernel, all pairs)."""
-    n, t = len(p), len(mesh.faces)
-    d2 = triangle_distance2(mesh._triangles, np.tile(np.arange(t), n), [np.repeat(p[:, i], t) for i in range(3)])
-    return np.sqrt(d2).reshape(n, t)
+def closest_on_triangle(p, a, b, c):
+    """The point (…, 3) of triangle abc nearest to p (all (…, 3), broadcast), by Voronoi regions:
+    corner a, corner b, edge ab, corner c, edge ac, edge bc, else the face (Ericson 5.1.5)."""
+    dot = lambda x, y: np.einsum("...i,...i->...", x, y)                  # noqa: E731
+    ab, ac, ap, bp, cp = b - a, c - a, p - a, p - b, p - c
+    d1, d2, d3, d4, d5, d6 = dot(ab, ap), dot(ac, ap), dot(ab, bp), dot(ac, bp), dot(ab, cp), dot(ac, cp)
+    vc, vb, va = d1 * d4 - d3 * d2, d5 * d2 - d1 * d6, d3 * d6 - d5 * d4
+    with np.errstate(divide="ignore", invalid="ignore"):                  # only the chosen region's counts
+        on_ab = a + (d1 / (d1 - d3))[..., None] * ab
+        on_ac = a + (d2 / (d2 - d6))[..., None] * ac
+        on_bc = b + ((d4 - d3) / ((d4 - d3) + (d5 - d6)))[..., None] * (c - b)
+        total = va + vb + vc
+        on_face = a + (vb / total)[..., None] * ab + (vc / total)[..., None] * ac
+    regions = [(d1 <= 0) & (d2 <= 0), (d3 >= 0) & (d4 <= d3), (vc <= 0) & (d1 >= 0) & (d3 <= 0),
+               (d6 >= 0) & (d5 <= d6), (vb <= 0) & (d2 >= 0) & (d6 <= 0), (va <= 0) & (d4 >= d3) & (d5 >= d6)]
+    points = [a, b, on_ab, c, on_ac, on_bc]
+    shape = np.broadcast_shapes(p.shape, a.shape)
+    return np.select([np.broadcast_to(r[..., None], shape) for r in regions],
+                     [np.broadcast_to(x, shape) for x in points], np.broadcast_to(on_face, shape))
+
+
+def all_distances(mesh, p, block=2048):
+    """(n, T) distance of every point p (n, 3) to every triangle (all pairs, in blocks of points)."""
+    a, b, c = (mesh.vertices[mesh.faces[:, k]][None] for k in range(3))  # (1, T, 3)
+    out = np.empty((len(p), len(mesh.faces)))
+    for start in range(0, len(p), block):
+        q = p[start:start + block, None]                                  # (m, 1, 3)
+        out[start:start + block] = np.linalg.norm(q - closest_on_triangle(q, a, b, c), axis=-1)
+    return out
+
+
+def test_the_textbook_distance_on_a_triangle_by_hand():
+    # The unit right triangle in z = 0: one point over each of its seven regions, 1 above the plane.
+    a, b, c = np.zeros(3), np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0])
+    p = np.array([[-1, -1, 1], [2, -1, 1], [0.5, -2, 1], [-1, 3, 1], [-2, 0.5, 1], [1, 1, 1], [0.25, 0.25, 1.0]])
+    want = np.array([[0, 0, 0], [1, 0, 0], [0.5, 0, 0], [0, 1, 0], [0, 0.5, 0], [0.5, 0.5, 0], [0.25, 0.25, 0]])
+    np.testing.assert_allclose(closest_on_triangle(p, a, b, c), want, atol=1e-15)
 
 
 def cell_samples(grid, slot, rng, per_cell=40):
@@ -112,7 +148,7 @@ def test_points_in_one_cell_in_any_order_give_the_same_answers():
 def test_centroid_search_skips_only_triangles_farther_than_the_first_plus_margin(margin):
     # Triangles of mixed sizes (centroid-to-corner radii 0.05 … 0.5): a triangle left
     # unmeasured (inf) must be farther than the first centroid's triangle plus the margin, and
-    # the measured ones carry the kernel's own squared distances.
+    # the measured ones carry their true squared distances.
     rng = np.random.default_rng(14)
     mesh = soup(rng, 200)
     p = rng.uniform(-1.5, 1.5, (300, 3))
@@ -124,4 +160,4 @@ def test_centroid_search_skips_only_triangles_farther_than_the_first_plus_margin
     assert 0.2 < skipped.mean() < 0.95                                            # the bound does prune
     assert not skipped[:, 0].any()
     assert np.all(truth[skipped] > (truth[:, :1] + margin).repeat(24, axis=1)[skipped])
-    np.testing.assert_array_equal(np.sqrt(d2[~skipped]), truth[~skipped])
+    np.testing.assert_allclose(np.sqrt(d2[~skipped]), truth[~skipped], rtol=0, atol=1e-12)

@@ -291,6 +291,29 @@ def test_animated_geometry_frame_count_must_match_other_inputs():
         g.evaluate(["k.constraintTranslate"])
 
 
+def test_animated_inputs_of_different_lengths_name_the_plug():
+    g = Graph()
+    g.create_node("multiplyDivide", "md")
+    g.set_attr("md.input1X", np.ones(10))
+    with pytest.raises(GraphError, match=r"md\.input1 has 10 frames but other animated inputs have 7"):
+        g.evaluate(["md.outputX"], {"md.input2X": np.ones(7)})
+
+
+@pytest.mark.parametrize("stored", [True, False])
+def test_zero_frames_are_a_clear_error(stored):
+    """A (0,)-frame value animates nothing: evaluate() says which plug, instead of returning
+    results of an unknown shape (it used to fail with a KeyError)."""
+    g = Graph()
+    g.create_node("multiplyDivide", "md")
+    inputs = {}
+    if stored:
+        g.set_attr("md.input1X", np.zeros(0))
+    else:
+        inputs = {"md.input1X": np.zeros(0)}
+    with pytest.raises(GraphError, match=r"md\.input1X? has 0 frames"):
+        g.evaluate(["md.outputX"], inputs)
+
+
 # ---------------------------------------------------------------- evaluate()'s compiled input lookups
 
 def _lookup_network():

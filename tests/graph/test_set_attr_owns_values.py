@@ -91,7 +91,7 @@ def test_a_curve_built_on_the_callers_array_does_not_share_it():
     g = _curve_graph(curve)
     cvs[:] = 9.0
     np.testing.assert_array_equal(g.get_attr("p.position"), [1.0, 0.0, 0.0])
-    curve.knots[:] = 0.0                                # the caller's object itself, changed afterwards
+    curve.knots.base[:] = 0.0                           # the caller's object's memory, changed afterwards
     np.testing.assert_array_equal(g.get_attr("p.position"), [1.0, 0.0, 0.0])
     np.testing.assert_array_equal(g.evaluate(["p.position"])["p.position"], [1.0, 0.0, 0.0])
 

@@ -1015,6 +1015,25 @@ def test_bucket_piece_is_the_searchsorted_piece():
         assert np.array_equal(nb._bucket_piece(tab, *nb._length_buckets(tab, tab[-1]), q), want)
 
 
+def test_length_buckets_hold_the_searchsorted_piece_of_each_edge():
+    """Each bucket's first piece is np.searchsorted's at its edge (the last k <= K-2 with
+    s[k] <= b / per_length), on tables with zero-length runs, pieces ending exactly on edges,
+    a table of no length and totals just above and below the table's own."""
+    rng = np.random.default_rng(13)
+    tables = [np.r_[0.0, np.cumsum(rng.uniform(0.5, 1.5, 300))],
+              np.r_[0.0, np.cumsum(np.r_[rng.uniform(0, 1, 100), np.zeros(50), rng.uniform(0, 1, 100)])],
+              np.zeros(9), np.array([0.0, 2.0])]
+    on_edges = np.linspace(0.0, 37.3, 4 * 200 + 1)
+    tables.append(np.r_[0.0, np.sort(rng.choice(on_edges[1:-1], 198, replace=False)), 37.3])
+    for tab in tables:
+        for total in (tab[-1], tab[-1] * (1 + 1e-3), tab[-1] * (1 - 1e-3), max(np.nextafter(tab[-1], -np.inf), 0.0)):
+            first, per_length = nb._length_buckets(tab, float(total))
+            edges = np.linspace(0.0, total, 4 * len(tab) + 1)
+            want = np.clip(np.searchsorted(tab, edges, side="right") - 1, 0, len(tab) - 2)
+            assert np.array_equal(first, want)
+            assert per_length == (4 * len(tab) / total if total > 0 else 0.0)
+
+
 def test_running_sum_adds_row_by_row_in_order():
     """Narrow rows (one cumsum) and wide ones (an add per row) give exactly the row-by-row sums."""
     rng = np.random.default_rng(11)

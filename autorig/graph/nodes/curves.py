@@ -537,18 +537,20 @@ class MotionPath(NodeType):
 
     @staticmethod
     def _world_up(inp, pos, d, tangent) -> np.ndarray:
+        """The up vector of ``worldUpType``: (3,) when one serves every frame (scene up, a
+        constant vector; :func:`frame_from_axes` then works out its length once), else (…, 3)."""
         kind = _constant_int(inp["worldUpType"], f"{inp.node}.worldUpType")
         vector = np.asarray(inp["worldUpVector"], dtype=np.float64)
         matrix = np.asarray(inp["worldUpMatrix"], dtype=np.float64)
         scene = np.array([0.0, 1.0, 0.0])
         if kind == 0:
-            return np.broadcast_to(scene, pos.shape)
+            return scene
         if kind == 1:
             return matrix[..., :3, 3] - pos
         if kind == 2:
-            return np.broadcast_to(np.einsum("...ij,...j->...i", matrix[..., :3, :3], vector), pos.shape)
+            return np.einsum("...ij,...j->...i", matrix[..., :3, :3], vector)
         if kind == 3:
-            return np.broadcast_to(vector, pos.shape)
+            return vector
         normal = _principal_normal(d[1], d[2], tangent)
         curved = np.linalg.norm(normal, axis=-1, keepdims=True) > 1e-9
         return np.where(curved, normal, scene)
