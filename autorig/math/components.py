@@ -67,6 +67,23 @@ def _f(x) -> np.ndarray:
     return np.asarray(x, dtype=np.float64)
 
 
+def _all(x) -> bool:
+    """``np.all(x)`` of a boolean array or scalar (the method call: no dispatch through ``np.all``)."""
+    return bool(x.all()) if isinstance(x, (np.ndarray, np.generic)) else bool(x)
+
+
+def _any(x) -> bool:
+    """``np.any(x)`` of a boolean array or scalar (as :func:`_all`)."""
+    return bool(x.any()) if isinstance(x, (np.ndarray, np.generic)) else bool(x)
+
+
+def _last_first(a: np.ndarray, k: int = 1) -> np.ndarray:
+    """View of ``a`` with its last ``k`` axes moved to the front, in order (``np.moveaxis`` as one
+    ``transpose``, without its argument checks)."""
+    n = a.ndim - k
+    return a.transpose(tuple(range(n, a.ndim)) + tuple(range(n)))
+
+
 def matrix_components(m):
     """Components ``c[i][j]`` of the upper 3×3 of ``m (..., ≥3, ≥3)``; a constant gives floats."""
     m = _f(m)
@@ -173,8 +190,8 @@ def orthonormal_components(m):
     m = _f(m)
     if m.ndim == 2:
         return components_orthonormalize(matrix_components(m))
-    t = np.moveaxis(m[..., :3, :2], (-2, -1), (0, 1)).copy()
-    xy = tuple((t[i, 0], t[i, 1], None) for i in range(3))
+    t = _last_first(m[..., :3, :2], 2).copy()
+    xy = ((t[0, 0], t[0, 1], None), (t[1, 0], t[1, 1], None), (t[2, 0], t[2, 1], None))
     return components_orthonormalize(xy, full=lambda: matrix_components(m))
 
 
@@ -183,13 +200,15 @@ def components_transpose(a):
 
 
 def components_shape(*comps) -> tuple:
-    shapes = []
+    shapes = set()
     for c in comps:
         for x in c:
             if isinstance(x, tuple):
-                shapes.extend(np.shape(y) for y in x)
+                shapes.update(y.shape if isinstance(y, np.ndarray) else np.shape(y) for y in x)
             else:
-                shapes.append(np.shape(x))
+                shapes.add(x.shape if isinstance(x, np.ndarray) else np.shape(x))
+    if len(shapes) == 1:   # (the usual case: every entry animated alike, or every entry constant)
+        return shapes.pop()
     return np.broadcast_shapes(*shapes) if shapes else ()
 
 
@@ -222,7 +241,7 @@ def components_orthonormalize(c, full=None):
     sx += x1 * x1
     sx += x2 * x2
     sx = np.sqrt(sx)
-    if np.any(sx <= _EPS):
+    if _any(sx <= _EPS):
         return matrix_components(orthonormalize(matrix_from_components(c if full is None else full())))
     inv = 1.0 / sx
     del sx
@@ -237,7 +256,7 @@ def components_orthonormalize(c, full=None):
     sy += u1 * u1
     sy += u2 * u2
     sy = np.sqrt(sy)
-    if np.any(sy <= _EPS):
+    if _any(sy <= _EPS):
         return matrix_components(orthonormalize(matrix_from_components(c if full is None else full())))
     inv = 1.0 / sy
     del sy
@@ -277,7 +296,7 @@ def quat_split(q):
     q = _f(q)
     if q.ndim == 1:
         return tuple(float(x) for x in q)
-    t = np.moveaxis(q, -1, 0).copy()                      # one pass: four contiguous rows
+    t = _last_first(q).copy()                             # one pass: four contiguous rows
     return t[0], t[1], t[2], t[3]
 
 
@@ -330,7 +349,9 @@ def euler_to_cquat(angles, order):
     if angles.ndim == 1 or not isinstance(order, (int, np.integer, str)):
         return quat_split(euler_to_quat(angles, order))
     i, j, k, s = rotation_order_axes(order)
-    c, sn = _cos_sin(0.5 * np.moveaxis(angles, -1, 0))    # (3, ...) contiguous rows
+    # (3, ...) contiguous rows (a plain product of the moved axes would keep the (..., 3) layout:
+    # every row strided)
+    c, sn = _cos_sin(np.multiply(_last_first(angles), 0.5, order="C"))
     ca, cb, cc = c[i], c[j], c[k]
     sa, sb, sc = sn[i], sn[j], sn[k]
     ca_cb, sa_sb, sa_cb, ca_sb = ca * cb, sa * sb, sa * cb, ca * sb
@@ -351,7 +372,7 @@ def euler_to_components(angles, order):
     if angles.ndim == 1 or not isinstance(order, (int, np.integer, str)):
         return matrix_components(euler_to_matrix(angles, order))
     i, j, k, s = rotation_order_axes(order)
-    c, sn = _cos_sin(np.moveaxis(angles, -1, 0) * s)       # (3, ...) contiguous rows
+    c, sn = _cos_sin(np.multiply(_last_first(angles), s, order="C"))   # (3, ...) contiguous rows
     e = _euler_entries(c[i], sn[i], c[j], sn[j], c[k], sn[k])
     out = [[None] * 3 for _ in range(3)]
     p = (i, j, k)
@@ -373,7 +394,7 @@ def components_to_cquat(c):
     tz = 1.0 - m00 - m11 + m22
     bw = (tw >= tx) & (tw >= ty) & (tw >= tz)
     d21, d02, d10 = m21 - m12, m02 - m20, m10 - m01
-    if np.all(bw):  # one branch for the whole batch (all rotations within 90°…180° of identity)
+    if _all(bw):  # one branch for the whole batch (all rotations within 90°…180° of identity)
         q = (d21, d02, d10, tw)
     else:
         s01, s02, s12 = m01 + m10, m02 + m20, m12 + m21
@@ -398,7 +419,7 @@ def cquat_to_components(q):
         return matrix_components(quat_to_matrix(np.array([x, y, z, w], dtype=np.float64)))
     n2 = cquat_dot(q, q)
     ok = n2 > _EPS * _EPS
-    if np.all(ok):
+    if _all(ok):
         s = np.divide(2.0, n2, out=n2) if isinstance(n2, np.ndarray) else 2.0 / n2
     else:
         s = np.where(ok, 2.0 / np.where(ok, n2, 1.0), 0.0)
@@ -443,7 +464,7 @@ def cquat_slerp(a, b, t, path: str = "shortest", unit: bool = False):
     d = cquat_dot(qa, qb)
     # short arc: b in a's hemisphere; long arc: b in the opposite one (b = a flips too: a full turn)
     flip = (d < 0.0) if path == "shortest" else (d >= 0.0)
-    if np.any(flip):
+    if _any(flip):
         sign = 1.0 - 2.0 * flip
         qb = [x * sign for x in qb]
         d = d * sign
@@ -451,7 +472,7 @@ def cquat_slerp(a, b, t, path: str = "shortest", unit: bool = False):
     u_len = np.sqrt(cquat_dot(u, u))
     theta = np.arctan2(u_len, d)
     ok = u_len > 1e-12
-    if np.all(ok):
+    if _all(ok):
         inv = 1.0 / u_len
         u = [x * inv for x in u]
     else:  # b = ±a: the circle is not unique, a fixed quaternion ⟂ a
@@ -468,7 +489,7 @@ def contiguous_components(m, columns: int = 3):
     """Components ``c[i][j]`` (j < ``columns``) of the top three rows of animated ``m (..., ≥3, ≥columns)``
     as contiguous copies made in one pass (worth it when each entry is read several times, as in a
     product; the strided array is read once). With the default 3 columns, a component matrix."""
-    t = np.moveaxis(_f(m)[..., :3, :columns], (-2, -1), (0, 1)).copy()  # (3, columns, ...)
+    t = _last_first(_f(m)[..., :3, :columns], 2).copy()                # (3, columns, ...)
     return tuple(tuple(t[i, j] for j in range(columns)) for i in range(3))
 
 
@@ -515,7 +536,7 @@ def euler_from_entries(entry, rotate_order, lead: tuple, out=None) -> np.ndarray
     out[..., j] = np.arctan2(_signed(-s, r_ki), cos_j)
     out[..., k] = np.arctan2(_signed(s, r_ji), r_ii)
     gimbal = cos_j < _GIMBAL_EPS
-    if np.any(gimbal):                                          # θk = 0: R' = R
+    if _any(gimbal):                                            # θk = 0: R' = R
         out[..., i] = np.where(gimbal, np.arctan2(-s * r_jk, r_jj), out[..., i])
         out[..., j] = np.where(gimbal, np.arctan2(-s * r_ki, r_ii), out[..., j])
         out[..., k] = np.where(gimbal, 0.0, out[..., k])

@@ -978,3 +978,46 @@ def test_advanced_twist_up_axis_along_the_bone_aims_the_fallback_axis_at_the_up(
     aimed = np.einsum("fkij,j->fki", W, fallback)
     assert np.all(np.einsum("fki,fki->fk", aimed, up_perp) > 0.99 * np.linalg.norm(up_perp, axis=-1))
     np.testing.assert_allclose(fast, general, atol=1e-7)     # degrees
+
+
+def test_constant_quaternion_products_keep_the_zero_skipping_products_bits():
+    """The orientation pass multiplies constant quaternions (rest steps, twists, jointOrient) as
+    tuples of floats in plain arithmetic, and animated ones skipping constant zero factors:
+    on constants both must give the same bits wherever a component is nonzero (a zero's sign
+    is read by nothing), on sparse rest data (0, ±1, ±0.0 components) as on dense; and the
+    constant 4×4 sandwich built from them is the Hamilton product ``left ⊗ q ⊗ right``."""
+    from autorig.graph.nodes.ik_spline import _ps, _qmul, _sandwich_matrix
+    from autorig.math import quat_multiply
+
+    def skipping(a, b):                      # the zero-skipping sums, term by term
+        ax, ay, az, aw = a
+        bx, by, bz, bw = b
+        return (_ps(((aw, bx), (ax, bw), (ay, bz)), ((az, by),)), _ps(((aw, by), (ay, bw), (az, bx)), ((ax, bz),)),
+                _ps(((aw, bz), (az, bw), (ax, by)), ((ay, bx),)), _ps(((aw, bw),), ((ax, bx), (ay, by), (az, bz))))
+
+    rng = np.random.default_rng(21)
+    sparse = np.array([0.0, -0.0, 1.0, -1.0, 0.5, np.sqrt(0.5)])
+
+    def quat():
+        q = rng.normal(size=4)
+        pick = rng.random(4) < 0.5
+        q[pick] = rng.choice(sparse, size=int(pick.sum()))
+        return tuple(float(c) for c in q)
+
+    zeros = 0
+    for _ in range(4000):
+        a, b = quat(), quat()
+        got, want = _qmul(a, b), skipping(a, b)
+        for g_c, w_c in zip(got, want):
+            assert isinstance(g_c, float)
+            if w_c == 0.0:
+                zeros += 1
+                assert g_c == 0.0
+            else:
+                assert np.float64(g_c).tobytes() == np.float64(w_c).tobytes()
+    assert zeros > 100                          # the sparse case was exercised
+    for _ in range(50):
+        left, right = quat(), quat()
+        q = rng.normal(size=4)
+        want = quat_multiply(np.array(left), quat_multiply(q, np.array(right)))
+        np.testing.assert_allclose(_sandwich_matrix(left, right) @ q, want, atol=1e-14)

@@ -435,7 +435,7 @@ def _blend_quats_c(qs, ws, interp, carry: dict | None = None, key: str = "noflip
         # quat_average: every target in the first one's hemisphere, weighted sum, normalized
         total = [ws[0] * x for x in qs[0]]
         for i in range(1, n):
-            wi = np.where(cquat_dot(qs[i], qs[0]) < 0.0, -1.0, 1.0) * ws[i]
+            wi = (1.0 - 2.0 * (cquat_dot(qs[i], qs[0]) < 0.0)) * ws[i]   # ±1 (cheaper than np.where of scalars)
             total = [t + wi * x for t, x in zip(total, qs[i])]
         return _qnormalize_or_c(total, qs[0])
     if interp in (0, 4):
@@ -493,13 +493,16 @@ def _blend_no_flip_c(qs, ws, carry, key):
     previous chunk's last aligned quaternion, ``carry[key] (n, 4)``, or at the start of an evaluation
     target 0's), weighted sum, normalized; a vanishing sum keeps the previous frame's result."""
     n = len(qs)
-    lead = np.broadcast_shapes(components_shape(*qs), *(np.shape(w) for w in ws))
+    lead = components_shape(*qs)
+    w_shapes = {np.shape(w) for w in ws}
+    if w_shapes != {lead}:
+        lead = np.broadcast_shapes(lead, *w_shapes)
     if len(lead) > 1:
         raise ValueError("noFlip blending expects (F, n, 4) or (n, 4) quaternions")
     if not lead:  # constants have no history: every target in target 0's hemisphere, as average
         signs = [np.where(cquat_dot(q, qs[0]) < 0.0, -1.0, 1.0) for q in qs]
     else:
-        qs = [tuple(np.broadcast_to(x, lead) for x in q) for q in qs]
+        qs = [tuple(x if np.shape(x) == lead else np.broadcast_to(x, lead) for x in q) for q in qs]
         prev = None if carry is None else carry.get(key)
         if prev is None or prev.shape != (n, 4):
             first = [np.array([x[0] for x in q]) for q in qs]
@@ -510,7 +513,7 @@ def _blend_no_flip_c(qs, ws, carry, key):
             d[0] = q[0][0] * p[0] + q[1][0] * p[1] + q[2][0] * p[2] + q[3][0] * p[3]
             d[1:] = cquat_dot([x[1:] for x in q], [x[:-1] for x in q])
             flips = np.logical_xor.accumulate(d < 0.0)   # odd number of sign changes so far: flip
-            sign = np.where(flips, -1.0, 1.0)
+            sign = 1.0 - 2.0 * flips   # ±1 (cheaper than np.where of scalars)
             signs.append(sign)
             last.append([x[-1] * sign[-1] for x in q])
         if carry is not None:
@@ -806,7 +809,7 @@ def _weight_list(elems) -> tuple:
     for w in ws[1:]:
         total = total + w
     active = total > _EPS
-    if np.all(active):
+    if active.all():   # (an array or a numpy bool: the method, not np.all's dispatch)
         return [w / total for w in ws], active
     safe = np.where(active, total, 1.0)
     return [np.where(active, w / safe, 0.0) for w in ws], active
@@ -875,7 +878,7 @@ def _element_local_quat(e):
 
 def _rest_where_inactive(value, rest, active):
     """``value`` where the weights are active, else ``rest`` (both broadcast)."""
-    if np.all(active):
+    if np.asarray(active).all():
         return value
     return np.where(np.asarray(active)[..., None], value, rest)
 

@@ -1159,7 +1159,14 @@ def _qmul(a, b):
     """Hamilton product ``a ⊗ b`` on components (``b`` applied first)."""
     ax, ay, az, aw = a
     bx, by, bz, bw = b
-    if not any(isinstance(c, float) for c in (ax, ay, az, aw, bx, by, bz, bw)):   # all animated: no zeros to skip
+    kinds = [isinstance(c, float) for c in (ax, ay, az, aw, bx, by, bz, bw)]
+    if all(kinds) or not any(kinds):
+        # All animated: no zeros to skip. All constant (rest data; a first evaluation builds a
+        # few hundred): plain float arithmetic, a few times faster than skipping. Adding a zero
+        # term changes no nonzero partial sum, so every nonzero component has the skipping sum's
+        # bits; only a zero component's sign can differ, which nothing reading these constants
+        # sees (the skipping tests compare with 0.0, lru keys hash ±0 alike, matrix products
+        # accumulate from +0).
         return (aw * bx + ax * bw + ay * bz - az * by, aw * by + ay * bw + az * bx - ax * bz,
                 aw * bz + az * bw + ax * by - ay * bx, aw * bw - ax * bx - ay * by - az * bz)
     return (_ps(((aw, bx), (ax, bw), (ay, bz)), ((az, by),)),
@@ -1262,9 +1269,12 @@ def _unit_c(v):
     """Normalized components and a mask of the vectors longer than 1e-12 (zero stays zero)."""
     n = np.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
     ok = n > 1e-12
-    inv = 1.0 / np.where(ok, n, 1.0) if np.ndim(n) else (1.0 / n if ok else 0.0)
-    if np.ndim(n) and not ok.all():
-        inv = np.where(ok, inv, 0.0)
+    if not np.ndim(n):
+        inv = 1.0 / n if ok else 0.0
+    elif ok.all():                                   # the common case: no masking passes
+        inv = 1.0 / n
+    else:
+        inv = np.where(ok, 1.0 / np.where(ok, n, 1.0), 0.0)
     return (v[0] * inv, v[1] * inv, v[2] * inv), ok
 
 
@@ -1467,13 +1477,13 @@ class _SplineReference:
         self.ref_bones = ref_pos[1:] - ref_pos[:-1]
         self.q_ref = quat_from_matrix(ref_ori)
         self.local_bones, self.has_axis = _bone_axes(ref_ori, self.ref_bones)
-        steps = [self.q_ref[0]] + [quat_multiply(quat_conjugate(self.q_ref[k - 1]), self.q_ref[k])
-                                   for k in range(1, chain.count - 1)]
+        q = self.q_ref                                                        # (all joints at once)
+        steps = np.concatenate([q[:1], quat_multiply(quat_conjugate(q[:-2]), q[1:-1])])
         self.r = [tuple(float(c) for c in q) for q in steps]                 # rest step of joint k
         self._up_frames = {}
         axes = np.where(np.any(self.local_bones != 0.0, axis=-1, keepdims=True), self.local_bones, _X_AXIS)
         # leading zero-length bones: X (the bone is zero in the solve too: no bend)
-        self.w = [tuple(float(c) for c in quat_rotate(q, lb)) for q, lb in zip(steps, axes)]
+        self.w = [tuple(float(c) for c in v) for v in quat_rotate(steps, axes)]
         rest_len = chain.lengths()
         cum = np.concatenate([[0.0], np.cumsum(rest_len)])
         total = cum[-1]
