@@ -291,6 +291,8 @@ def cases():
 
 
 # Rows that time several nodes of the kind they measure, and how many (the others time one).
+# The networks' supporting nodes are not counted: the shape node a query reads, the joints
+# driving a skinCluster. Each row is held to its measured nodes' budget, supporters included.
 NODES = {"5 motionPaths fractionMode on, one animated curve (ribbon spine)": 5}
 
 

@@ -125,6 +125,9 @@ class _Output:
         return False
 
 
+_MAX_FRAMES = 1_000_000   # --frames: a range of more is a typo (a step of 1e-12), not a request
+
+
 def _parse_frames(text: str) -> list[float]:
     import numpy as np
 
@@ -138,11 +141,19 @@ def _parse_frames(text: str) -> list[float]:
         if ":" in part:  # start:stop[:step], inclusive
             bits = part.split(":")
             try:
+                if len(bits) > 3:
+                    raise ValueError
                 start, stop = float(bits[0]), float(bits[1])
                 step = float(bits[2]) if len(bits) > 2 else 1.0
             except ValueError:
                 raise AutorigError(f"--frames: cannot read {part!r}; write e.g. 0,10,20 or 0:30:5") from None
-            frames.extend(np.arange(start, stop + step * 0.5, step).tolist())
+            if not (np.isfinite(start) and np.isfinite(stop) and np.isfinite(step)) or step <= 0 or stop < start:
+                raise AutorigError(f"--frames: {part!r} is not a range start:stop:step with start <= stop and "
+                                   "a step above 0; write e.g. 0:30:5")
+            count = int(np.floor((stop - start) / step + 1e-9)) + 1
+            if count > _MAX_FRAMES:
+                raise AutorigError(f"--frames: {part!r} is {count:,} frames; at most {_MAX_FRAMES:,} (use a larger step)")
+            frames.extend((start + step * np.arange(count)).tolist())
             continue
         try:
             frames.append(float(part))

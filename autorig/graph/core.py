@@ -181,24 +181,12 @@ _GEOMETRY = (NurbsCurveData, NurbsSurfaceData, MeshData)
 
 def _user_view(ref: PlugRef, value: Any) -> Any:
     """:func:`_to_user` of a value that may be the graph's own memory (a cached output, a stored
-    input): an array comes read-only, and so do a curve's, surface's or mesh's arrays (frozen in
-    place: the object stays the cached one, with what is cached on it), so that writing into a
-    result cannot change the graph."""
+    input): an array comes read-only, so that writing into a result cannot change the graph. (A
+    curve's, surface's or mesh's arrays are read-only already: the data objects hold them so.)"""
     value = _to_user(ref, value)
     if isinstance(value, np.ndarray):
         return _read_only(value)
-    if isinstance(value, _GEOMETRY):
-        _freeze_arrays(value)
     return value
-
-
-def _freeze_arrays(data) -> None:
-    """Make the array fields of a curve, surface or mesh read-only, in place (a view's flag only:
-    the memory it views, if any, is not touched)."""
-    for f in dataclasses.fields(data):
-        a = getattr(data, f.name)
-        if isinstance(a, np.ndarray):
-            a.setflags(write=False)
 
 
 def _read_only(a: np.ndarray) -> np.ndarray:
@@ -375,9 +363,12 @@ class Graph:
                 stored = _own_copy(stored)
             elif isinstance(stored, _GEOMETRY):
                 stored = _owned_geometry(stored)
+        animated = _is_framed(stored, _base_ndim(leaf)) or getattr(stored, "frames", None) is not None
+        if animated:
+            self._check_frames(None, _frame_count(stored), str(ref))   # (0 frames animate nothing)
         node.values[ref.key] = stored
         was_animated = ref.key in node.animated
-        if _is_framed(stored, _base_ndim(leaf)) or getattr(stored, "frames", None) is not None:
+        if animated:
             node.animated.add(ref.key)
         else:
             node.animated.discard(ref.key)

@@ -13,7 +13,7 @@ first ``degree`` CVs again at the end, as Maya does, and wraps its parameter.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, fields, replace
 from functools import cached_property
 
 import numpy as np
@@ -43,19 +43,19 @@ def _form_index(form) -> int:
     return f
 
 
-def _store_read_only(data, names: tuple[str, ...]) -> None:
-    """Replace the array fields ``names`` of ``data`` by read-only views of them (None stays).
+def _store_read_only(data) -> None:
+    """Replace the array fields of ``data`` by read-only views of them (None stays).
 
     A data object is shared by every reader of the plug that holds it, and what it caches
     (arc-length tables, search grids) is derived from these arrays: a reader writing into one
     would change it, and stale every cache, under all the others. Only the view's flag: the
     array the object was made from, if a caller passed one in, stays the caller's (writable)."""
-    for name in names:
-        a = getattr(data, name)
+    for f in fields(data):
+        a = getattr(data, f.name)
         if isinstance(a, np.ndarray) and a.flags.writeable:
             view = a.view()
             view.flags.writeable = False
-            object.__setattr__(data, name, view)
+            object.__setattr__(data, f.name, view)
 
 
 def _freeze(*arrays) -> None:
@@ -117,7 +117,7 @@ class NurbsCurveData:
             if np.any(w <= 0):
                 raise GraphError("curve weights must be positive")
             object.__setattr__(self, "weights", w)
-        _store_read_only(self, ("cvs", "knots", "weights"))
+        _store_read_only(self)
 
     @classmethod
     def uniform(cls, cvs, degree: int = 3, form=0, weights=None) -> "NurbsCurveData":
@@ -301,7 +301,7 @@ class NurbsSurfaceData:
                 raise GraphError(f"surface weights must be positive with shape (…, {cvs.shape[-3]}, "
                                  f"{cvs.shape[-2]})")
             object.__setattr__(self, "weights", w)
-        _store_read_only(self, ("cvs", "knots_u", "knots_v", "weights"))
+        _store_read_only(self)
 
     @classmethod
     def uniform(cls, cvs, degree_u: int = 3, degree_v: int = 3, form_u=0, form_v=0,
@@ -461,7 +461,7 @@ class MeshData:
             if n.shape[-2:] != v.shape[-2:]:
                 raise GraphError(f"mesh normals must have shape (…, {v.shape[-2]}, 3), got {n.shape}")
             object.__setattr__(self, "normals", n)
-        _store_read_only(self, ("vertices", "faces", "uvs", "normals"))
+        _store_read_only(self)
 
     @property
     def frames(self) -> int | None:
@@ -579,7 +579,9 @@ class MeshData:
         whose cells list the only triangles that can be closest to any point in them
         (:class:`_ClosestTriangleGrid`); points outside the grid, far from the mesh, or in
         cells not worth building yet take an exact k-d tree search. Animated meshes are
-        searched by brute force (O(frames × triangles)), in blocks that bound memory.
+        searched by brute force (O(frames × triangles)), in blocks that bound memory; their
+        points broadcast against the frames from the right, as numpy's (and the curves' and
+        surfaces') do: (3,) or (F, 3) for one point per frame, (K, F, 3) for K.
         """
         q = np.asarray(points, dtype=np.float64)
         if self.frames is None:
@@ -590,12 +592,19 @@ class MeshData:
             bary = triangle_barycentric(self._triangles, face, qc)
             corners = np.take(self._face_corners, face, axis=1)         # (24, n)
         else:
+            # Broadcast from the right, as numpy (and the curves and surfaces) do: the last
+            # leading axis is the frame. Solved frames first, then moved back.
             lead = np.broadcast_shapes(q.shape[:-1], (self.frames,))
-            face, bary = self._closest_animated(np.broadcast_to(q, (*lead, 3)))
-            frame = np.repeat(np.arange(self.frames), int(np.prod(lead[1:])))[:, None]   # points per frame
+            by_frame = np.moveaxis(np.broadcast_to(q, (*lead, 3)), -2, 0)     # (F, …, 3)
+            face, bary = self._closest_animated(by_frame)
+            frame = np.repeat(np.arange(self.frames), int(np.prod(lead[:-1])))[:, None]   # points per frame
             ids = self.faces[face]
             corners = _corner_rows(self.vertices[frame, ids], self._normals_at(frame[:, 0], ids),
                                    None if self.uvs is None else self.uvs[ids])
+            found = _surface_at(self.faces, face, bary, corners, by_frame.shape[:-1])
+            if len(lead) == 1:
+                return found
+            return {key: np.moveaxis(a, 0, len(lead) - 1) for key, a in found.items()}
         return _surface_at(self.faces, face, bary, corners, lead)
 
     @cached_property

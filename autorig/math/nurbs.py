@@ -379,7 +379,7 @@ def _derivative_coeffs(sp: _SpanPolys, order: int) -> np.ndarray:
     out = np.zeros((len(sp.inv_h), order + 1, p + 1, p + 1))
     for r in range(min(order, p) + 1):
         for m in range(p + 1 - r):
-            out[:, r, m] = sp.coeff[:, m + r] * float(np.prod(np.arange(m + 1, m + r + 1)))
+            out[:, r, m] = sp.coeff[:, m + r] * float(perm(m + r, r))          # (m+r)!/m!
     return out
 
 
@@ -783,8 +783,11 @@ class ArcLengthTable:
     @cached_property
     def length_buckets(self) -> tuple[np.ndarray, float]:
         """``(first, per_length)`` of a one-curve table (``s`` (K,)): :func:`_length_buckets`,
-        built by the first inversion of many lengths and kept with the table."""
-        return _length_buckets(self.s, float(self.s[-1]))
+        built by the first inversion of many lengths and kept with the table (read-only: its
+        readers share it)."""
+        first, per_length = _length_buckets(self.s, float(self.s[-1]))
+        first.setflags(write=False)
+        return first, per_length
 
 
 def _sample_params(knots, degree: int, per_span: int) -> np.ndarray:

@@ -725,13 +725,13 @@ def solve_patch(cv, q, knots_u, knots_v, degree_u: int, degree_v: int, samples_p
     ``iterations`` bounds the Newton steps of both. A surface with a crease (an interior knot
     of multiplicity >= the degree, either way) gets the general search for every query, from
     the guess if given, exactly as a surface this path does not take."""
-    search = PatchClosest(cv, knots_u, knots_v, degree_u, degree_v, iterations)
-    if search.creased:
+    if _creased(knots_u, degree_u) or _creased(knots_v, degree_v):   # (before building what it would not use)
         n = len(q)
         out = (np.zeros(n), np.zeros(n), np.zeros((n, 3)), np.full(n, np.inf), np.zeros((2, n, 3)))
         _keep_closer_general(out, np.arange(n), cv, q, knots_u, knots_v, degree_u, degree_v, samples_per_span,
                              iterations, guess)
         return out
+    search = PatchClosest(cv, knots_u, knots_v, degree_u, degree_v, iterations)
     if guess is None:
         u, v, e, f, ok = search.search(q)
     else:

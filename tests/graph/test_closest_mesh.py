@@ -156,6 +156,30 @@ def test_batched_shapes_and_animated_mesh_agree_with_constant():
                                brute_distance(mesh, q[:, 0]), atol=1e-12)
 
 
+@pytest.mark.parametrize("shape", [(4, 3), (5, 4, 3), (2, 3, 4, 3), (4, 4, 3), (1, 3), (0, 4, 3)])
+def test_animated_mesh_queries_broadcast_from_the_right_like_numpy(shape):
+    """Queries against an animated mesh broadcast as numpy (and the curves and surfaces) do: the
+    last leading axis is the frame, so point [..., f, :] is answered on frame f's mesh (each
+    compared with that frame as a constant mesh: the grid and k-d tree path, not brute force)."""
+    rng = np.random.default_rng(8)
+    base = random_mesh(rng, 60, 1.0)
+    verts = base.vertices[None] * rng.uniform(0.8, 1.2, (4, 1, 1)) + rng.normal(scale=0.1, size=(4, 1, 3))
+    animated = MeshData(verts, base.faces)
+    q = rng.uniform(-1.5, 1.5, shape)
+    got = animated.closest_point(q)
+    lead = np.broadcast_shapes(shape[:-1], (4,))
+    assert got["position"].shape == lead + (3,) and got["face"].shape == lead
+    q = np.broadcast_to(q, lead + (3,))
+    for f in range(4):
+        want = MeshData(verts[f], base.faces).closest_point(q[..., f, :])
+        for key in ("position", "normal", "barycentric", "uv"):
+            np.testing.assert_allclose(got[key][..., f, :], want[key], atol=1e-12, err_msg=key)
+        np.testing.assert_array_equal(got["face"][..., f], want["face"])
+        np.testing.assert_allclose(np.linalg.norm(got["position"][..., f, :] - q[..., f, :], axis=-1),
+                                   brute_distance(MeshData(verts[f], base.faces), q[..., f, :].reshape(-1, 3)
+                                                  ).reshape(lead[:-1]), atol=1e-12)
+
+
 def test_animated_mesh_normals_are_the_whole_mesh_vertex_normals():
     """Normals summed only around the closest face equal the whole-mesh vertex normals."""
     rng = np.random.default_rng(9)

@@ -299,19 +299,18 @@ def test_animated_inputs_of_different_lengths_name_the_plug():
         g.evaluate(["md.outputX"], {"md.input2X": np.ones(7)})
 
 
-@pytest.mark.parametrize("stored", [True, False])
-def test_zero_frames_are_a_clear_error(stored):
-    """A (0,)-frame value animates nothing: evaluate() says which plug, instead of returning
-    results of an unknown shape (it used to fail with a KeyError)."""
+def test_zero_frames_are_a_clear_error():
+    """A (0,)-frame value animates nothing: set_attr and evaluate() say which plug, instead of
+    returning results of an unknown shape (evaluate() used to fail with a KeyError)."""
     g = Graph()
     g.create_node("multiplyDivide", "md")
-    inputs = {}
-    if stored:
+    with pytest.raises(GraphError, match=r"md\.input1X has 0 frames"):
+        g.evaluate(["md.outputX"], {"md.input1X": np.zeros(0)})
+    with pytest.raises(GraphError, match=r"md\.input1X has 0 frames"):
         g.set_attr("md.input1X", np.zeros(0))
-    else:
-        inputs = {"md.input1X": np.zeros(0)}
-    with pytest.raises(GraphError, match=r"md\.input1X? has 0 frames"):
-        g.evaluate(["md.outputX"], inputs)
+    with pytest.raises(GraphError, match=r"md\.input1 has 0 frames"):
+        g.set_attr("md.input1", np.zeros((0, 3)))
+    np.testing.assert_array_equal(g.get_attr("md.input1"), [0.0, 0.0, 0.0])   # nothing was stored
 
 
 # ---------------------------------------------------------------- evaluate()'s compiled input lookups

@@ -42,6 +42,8 @@ def _cached_curve_arrays(curve: NurbsCurveData) -> dict[str, np.ndarray]:
     table = curve.arc_length_table
     out = {"arc_length": curve.arc_length, "table.u": table.u, "table.s": table.s, "table.speed": table.speed,
            "table.end_speed": table.end_speed}
+    if table.s.ndim == 1:                                                 # one curve: inversions bucket its lengths
+        out["table.length_buckets"] = table.length_buckets[0]
     if table.derivative_planes is not None:
         out["table.derivative_planes"] = table.derivative_planes
     for k, a in enumerate(table.square_planes or ()):
@@ -72,7 +74,7 @@ POLYNOMIAL_TABLE = {"table.derivative_planes", "table.square_planes[0]", "table.
 
 
 @pytest.mark.parametrize("make, members", [
-    (lambda: _constant_polyline(False), set()),
+    (lambda: _constant_polyline(False), {"table.length_buckets"}),
     (_animated_polyline, FRAMED),
     # 64 frames and more: the table is built from per-span polynomials, and keeps them
     (lambda: NurbsCurveData.uniform(np.random.default_rng(0).normal(size=(64, 7, 3)), 3), FRAMED | POLYNOMIAL_TABLE),

@@ -85,13 +85,14 @@ def _curve_graph(curve) -> Graph:
 
 
 def test_a_curve_built_on_the_callers_array_does_not_share_it():
-    """``NurbsCurveData.uniform(cvs)`` keeps the caller's cvs array; the graph's value must not."""
+    """A curve keeps views of the caller's cvs and knots arrays; the graph's value must not."""
     cvs = np.array([[0.0, 0.0, 0.0], [2.0, 0.0, 0.0], [2.0, 4.0, 0.0]])
-    curve = NurbsCurveData.uniform(cvs, degree=1)     # a polyline: u = 0.5 is halfway along the first leg
+    knots = np.array([0.0, 1.0, 2.0])                   # Maya's knots of a degree-1 curve with 3 CVs
+    curve = NurbsCurveData(cvs, knots, 1)               # a polyline: u = 0.5 is halfway along the first leg
     g = _curve_graph(curve)
     cvs[:] = 9.0
     np.testing.assert_array_equal(g.get_attr("p.position"), [1.0, 0.0, 0.0])
-    curve.knots.base[:] = 0.0                           # the caller's object's memory, changed afterwards
+    knots[:] = 0.0                                      # the caller's memory, changed afterwards
     np.testing.assert_array_equal(g.get_attr("p.position"), [1.0, 0.0, 0.0])
     np.testing.assert_array_equal(g.evaluate(["p.position"])["p.position"], [1.0, 0.0, 0.0])
 

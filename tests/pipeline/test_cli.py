@@ -142,3 +142,22 @@ def test_clips_that_would_share_an_animation_name_are_refused_naming_both(work):
     # the generic profile renames nothing: the same clips bake
     proc = run(["bake", "--anim", "sway.json", "--anim", "reach.json", "-o", "out/g.glb"], work)
     assert proc.returncode == 0, proc.stderr
+
+
+def test_frame_ranges_are_read_or_refused_clearly():
+    from autorig.cli.app import _parse_frames
+    from autorig.errors import AutorigError
+
+    assert _parse_frames("0:10:5") == [0.0, 5.0, 10.0]
+    assert _parse_frames("0, 2:3:0.5") == [0.0, 2.0, 2.5, 3.0]
+    assert _parse_frames("0:3") == [0.0, 1.0, 2.0, 3.0]            # step 1 by default, stop included
+    for bad, says in [("0:10:0", "step above 0"), ("10:0", "start <= stop"), ("0:10:-1", "step above 0"),
+                      ("0:inf", "start <= stop"), ("0:1:2:3", "cannot read"), ("0:10:1e-12", "at most 1,000,000")]:
+        with pytest.raises(AutorigError, match=says):
+            _parse_frames(bad)
+
+
+def test_a_zero_frame_step_is_a_clear_error_not_a_traceback(work):
+    proc = run(["pose", "fk_tentacle.yaml", "--frames", "0:10:0"], work)
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr, proc.stderr
+    assert "step above 0" in proc.stderr
