@@ -167,10 +167,13 @@ def _frames_of_value(value: Any, sl: slice) -> Any:
     return value[sl] if isinstance(value, np.ndarray) else value.frame_slice(sl)
 
 
+_DEGREES_PER_RADIAN = 180.0 / np.pi
+
+
 def _to_user(ref: PlugRef, value: Any) -> Any:
     """Internal value -> what a user sees (degrees for angles, Python scalars for 0-d)."""
     if ref.attr.angle and isinstance(value, np.ndarray):
-        value = np.rad2deg(value)
+        value = value * _DEGREES_PER_RADIAN   # (np.rad2deg's bits, without its element-by-element loop)
     if isinstance(value, np.ndarray) and value.ndim == 0:
         return value.item()
     return value

@@ -1021,3 +1021,32 @@ def test_constant_quaternion_products_keep_the_zero_skipping_products_bits():
         q = rng.normal(size=4)
         want = quat_multiply(np.array(left), quat_multiply(q, np.array(right)))
         np.testing.assert_allclose(_sandwich_matrix(left, right) @ q, want, atol=1e-14)
+
+
+@pytest.mark.parametrize("axis", ["positiveY", "negativeZ", "closestY"])
+@pytest.mark.parametrize("roll, twist", [(10.0, 30.0), (-170.0, 350.0)])
+def test_constant_twist_turns_the_interpolated_up_as_the_general_path(axis, roll, twist):
+    """With advanced twist between a start and an end up, the fast path adds a constant roll /
+    twist to each joint's turn of the up about its bone (the twist is about the joint's local
+    bone axis, the first column of its local frame) instead of multiplying the frame by the
+    twist's matrix; a straight +X chain with the +Y up axis then needs no product at all. The
+    closest type keeps the product (its sign is read from the untwisted up). Turns past ±180°
+    (roll −170, twist 350) included. Against the general batched path, which multiplies the
+    twist quaternions."""
+    rng = np.random.default_rng(21)
+    F, n = 40, 7
+    cvs = np.stack([np.linspace(0, 9, 6), np.zeros(6), np.zeros(6)], -1) + rng.normal(size=(F, 6, 3)) * 0.7
+    cvs[:, 0] = 0.0
+    up, up_end = np.tile(np.eye(4), (F, 1, 1)), np.tile(np.eye(4), (F, 1, 1))
+    up[:, :3, :3] = np.linalg.qr(rng.normal(size=(F, 3, 3)))[0]
+    up_end[:, :3, :3] = np.linalg.qr(rng.normal(size=(F, 3, 3)))[0]
+    translates = [(0.0, 0.0, 0.0)] + [(1.2, 0.0, 0.0)] * (n - 1)
+
+    def setup(g):
+        for attr, value in (("twist", twist), ("roll", roll), ("dTwistControlEnable", True),
+                            ("dWorldUpType", "objectRotationUpStartEnd"), ("dWorldUpMatrix", up),
+                            ("dWorldUpMatrixEnd", up_end), ("dWorldUpAxis", axis)):
+            g.set_attr(f"k.{attr}", value)
+
+    fast, general = _fast_and_general(translates, cvs, setup)
+    np.testing.assert_allclose(fast, general, atol=1e-7)     # degrees

@@ -1297,6 +1297,7 @@ def _advanced_frames(inp, transported, dirs, pts, fraction, pim, ref, right=None
     orientations (quaternion components per joint), asked for only where read (the
     "closest" up axis, frames without an up ⟂ the bone). ``right[k]``: a constant quaternion
     (tuple of floats) applied on the right of joint k's result (its roll/twist), folded into
+    the up's turn about the bone where the up is interpolated (but for "closest"), else into
     the constant local frame (the product cached by ``ref``)."""
     wut = int(_scalar_enum(inp["dWorldUpType"]))
     if wut == 7:
@@ -1343,6 +1344,11 @@ def _advanced_frames(inp, transported, dirs, pts, fraction, pim, ref, right=None
             e = tuple(end_pt[i] - pts[k][i] for i in range(3)) if end_pt is not None else None
         else:
             s, e = start_const, end_const
+        # closest: the sign that turns least from the transported frame (none for an up axis
+        # along the bone: its fallback axis is aimed at the up unsigned, as in the general path)
+        closest = sign == 0.0 and not ref.up_along_bone(k, axis_index)
+        tw = None if right is None else right[k]
+        fold = False                                 # tw folded into the up's turn (below)
         if e is None:                                # one up for the whole chain: its part ⟂ the bone
             up, up_ok = _unit_c(_perp_c(s, d))
         else:                                        # interpolate_up_by_angle
@@ -1358,31 +1364,38 @@ def _advanced_frames(inp, transported, dirs, pts, fraction, pim, ref, right=None
             e_ok = ec * ec + es * es > 1e-24         # |end up ⟂ bone| > 1e-12, else no turn
             if not np.all(e_ok):
                 phi = np.where(e_ok, phi, 0.0)
-            # cos and sin of the turn from tan of its half (|turn| < π: joints before the end
-            # have fraction < 1): one transcendental call instead of two, ~10× cheaper here
-            tau = np.tan((0.5 * fraction[k]) * phi)
+            # cos and sin of the turn from tan of its half: one transcendental call instead of
+            # two, ~10× cheaper here (exact but for rounding at any angle: tan stays finite)
+            half = (0.5 * fraction[k]) * phi
+            # a constant twist tw about the local bone axis on the right (W @ localᵀ @ T(tw) =
+            # W @ R_x(2h) @ localᵀ, the local frame's first column being the bone axis) turns
+            # the world up about d by its angle 2h: added to the turn, no matrix product for it
+            # (not for closest, whose sign is read from the untwisted up)
+            fold = tw is not None and not closest
+            if fold:
+                half += ref.twist_half(k, tw)
+            tau = np.tan(half)
             t2 = tau * tau
             inv = 1.0 / (1.0 + t2)
             ca, sa = (1.0 - t2) * inv, (2.0 * tau) * inv
             up = tuple(ca * su[i] + sa * ds[i] for i in range(3))
             up_ok = (up[0] != 0.0) | (up[1] != 0.0) | (up[2] != 0.0)
         cur = None                                   # the transported frame's entries, on demand
-        # closest: the sign that turns least from the transported frame (none for an up axis
-        # along the bone: its fallback axis is aimed at the up unsigned, as in the general path)
-        closest = sign == 0.0 and not ref.up_along_bone(k, axis_index)
         if closest:
             cur = _qentry(transported()[k])
             sgn = np.where(components_dot((cur(0, axis_index), cur(1, axis_index), cur(2, axis_index)), up) < 0.0, -1.0, 1.0)
         # world frame [d, up, d × up]: up already is a unit vector ⟂ d where up_ok (both
         # branches above build it so); elsewhere the transported frame is kept below
-        # O = W @ localᵀ (@ right), K constant; W's columns are d, ±up, ±d × up
-        K = ref.up_frame_times(k, axis_index, sign, None if right is None else right[k])
-        new = _times_const(_world_frame(d, up, sgn if closest else None), K)
+        # O = W @ localᵀ (@ right), K constant (None: the identity); W's columns are d, ±up, ±d × up
+        K = ref.up_frame_times(k, axis_index, sign, None if fold else tw)
+        new = _world_frame(d, up, sgn if closest else None)
+        if K is not None:
+            new = _times_const(new, K)
         if not np.all(up_ok):
             cur = cur or _qentry(transported()[k])
             keep = [[cur(r, c) for c in range(3)] for r in range(3)]
-            if right is not None and right[k] is not None:
-                keep = _mm(keep, _const_rows(ref.twist_matrix(right[k])))
+            if tw is not None:
+                keep = _mm(keep, _const_rows(ref.twist_matrix(tw)))
             new = [[np.where(up_ok, new[r][c], keep[r][c]) for c in range(3)] for r in range(3)]
         out.append(new)
     return out
@@ -1529,12 +1542,24 @@ class _SplineReference:
         """:func:`_local_sandwich` for constant twists (tuples of floats or None), cached."""
         return self._constant(("sandwich", k, t_prev, t_k), lambda: _local_sandwich(self, k, t_prev, t_k))
 
-    def up_frame_times(self, k: int, axis_index: int, sign: float, tw) -> np.ndarray:
-        """``local_up_frame(k, …)ᵀ`` times the rotation of constant twist ``tw`` (None: none), ``(3, 3)``."""
+    def up_frame_times(self, k: int, axis_index: int, sign: float, tw):
+        """``local_up_frame(k, …)ᵀ`` times the rotation of constant twist ``tw`` (None: none), ``(3, 3)``;
+        None where that product is the identity up to rounding (entries within 4ε of it: a rest
+        bone along +X with the +Y up axis, whose frame is built from rounded rest data): no
+        product to apply (the frame's entries move by ~1e-15 at most)."""
         def build():
             local_t = self.local_up_frame(k, axis_index, sign).T
-            return local_t if tw is None else local_t @ self.twist_matrix(tw)
-        return self._constant(("up", k, axis_index, sign, tw), build)
+            m = local_t if tw is None else local_t @ self.twist_matrix(tw)
+            return False if np.abs(m - np.eye(3)).max() <= 4.0 * np.finfo(np.float64).eps else m
+        m = self._constant(("up", k, axis_index, sign, tw), build)
+        return None if m is False else m
+
+    def twist_half(self, k: int, tw: tuple) -> float:
+        """Half the angle of joint ``k``'s constant twist ``tw`` (components of a turn about its
+        local bone axis, as :meth:`twists` builds them), radians."""
+        def build():
+            return float(np.arctan2(np.dot(tw[:3], self.local_bones[k]), tw[3]))
+        return self._constant(("half", k, tw), build)
 
     def local_up_frame(self, k: int, axis_index: int, sign: float) -> np.ndarray:
         """Joint ``k``'s constant local frame for advanced twist ``(3, 3)``: ``[bone axis, up
