@@ -125,12 +125,8 @@ class _Output:
         return False
 
 
-_MAX_FRAMES = 1_000_000   # --frames: a range of more is a typo (a step of 1e-12), not a request
-
-
 def _parse_frames(text: str) -> list[float]:
-    import numpy as np
-
+    from autorig.anim.frames import frame_range
     from autorig.errors import AutorigError
 
     frames: list[float] = []
@@ -147,13 +143,7 @@ def _parse_frames(text: str) -> list[float]:
                 step = float(bits[2]) if len(bits) > 2 else 1.0
             except ValueError:
                 raise AutorigError(f"--frames: cannot read {part!r}; write e.g. 0,10,20 or 0:30:5") from None
-            if not (np.isfinite(start) and np.isfinite(stop) and np.isfinite(step)) or step <= 0 or stop < start:
-                raise AutorigError(f"--frames: {part!r} is not a range start:stop:step with start <= stop and "
-                                   "a step above 0; write e.g. 0:30:5")
-            count = int(np.floor((stop - start) / step + 1e-9)) + 1
-            if count > _MAX_FRAMES:
-                raise AutorigError(f"--frames: {part!r} is {count:,} frames; at most {_MAX_FRAMES:,} (use a larger step)")
-            frames.extend((start + step * np.arange(count)).tolist())
+            frames.extend(frame_range(start, stop, step, part))
             continue
         try:
             frames.append(float(part))

@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from autorig.anim.frames import frame_range
 from autorig.errors import AutorigError, MeshError, did_you_mean
 from autorig.outputs import write_bytes_atomic
 
@@ -273,10 +274,9 @@ def parse_frames(text: str | None):
     try:
         if ":" in t:
             parts = [float(x) for x in t.split(":")]
-            if len(parts) != 3 or parts[2] <= 0 or parts[1] < parts[0]:
+            if len(parts) != 3:
                 raise ValueError
-            n = int(np.floor((parts[1] - parts[0]) / parts[2] + 1e-9)) + 1
-            return [parts[0] + i * parts[2] for i in range(n)]
+            return frame_range(*parts, t)
         if "," in t:
             return [float(x) for x in t.split(",") if x.strip()]
         return int(t)

@@ -121,7 +121,7 @@ def test_parse_frames_option():
     assert parse_frames("8") == 8
     assert parse_frames("0, 12,24") == [0.0, 12.0, 24.0]
     assert parse_frames("0:60:15") == [0.0, 15.0, 30.0, 45.0, 60.0]
-    for bad in ("x", "0:10", "10:0:1", "0:10:0"):
+    for bad in ("x", "0:10", "10:0:1", "0:10:0", "0:inf:1", "0:10:1e-12"):
         with pytest.raises(AutorigError):
             parse_frames(bad)
 
